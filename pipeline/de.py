@@ -1,0 +1,173 @@
+"""Differential evolution (Storn & Price 1997) as the paper uses it.
+
+DE/rand/1/bin: for every target :math:`P_t` three distinct members :math:`P_{r1}, P_{r2}, P_{r3}`,
+all different from the target, give the mutant
+
+.. math:: P_m = P_{r1} + F (P_{r2} - P_{r3}),
+
+(``best1bin``: :math:`P_m = P_{best} + F (P_{r1} - P_{r2})`). Binomial crossover takes each gene from
+the mutant with probability ``CR`` and one randomly chosen gene from it always. The whole trial
+generation is evaluated in one vectorised cost call, then greedy selection keeps the trial wherever
+its cost is not worse than the target's. Members may leave the search box; with ``penalty=True``
+the eq. 10 penalty (:func:`pipeline.objective.penalty`) is added to their cost instead of clipping.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.objective import check_bounds, penalty as box_penalty
+
+STRATEGIES = ("rand1bin", "best1bin")
+#: fewest members each strategy needs: the target plus the distinct members of its mutant
+MIN_POP = {"rand1bin": 4, "best1bin": 3}
+
+
+@dataclass
+class DEHistory:
+    """Every generation, generation 0 being the initial population.
+
+    Attributes
+    ----------
+    best_cost : (G+1,) lowest cost per generation.
+    best_params : (G+1, D) the member holding it.
+    population : (G+1, S, D) every member.
+    costs : (G+1, S) their costs.
+    """
+
+    best_cost: np.ndarray
+    best_params: np.ndarray
+    population: np.ndarray
+    costs: np.ndarray
+
+
+@dataclass
+class DEResult:
+    """Outcome of :func:`differential_evolution`.
+
+    Attributes
+    ----------
+    best, best_cost : the lowest-cost member of the final population and its cost.
+    population, costs : the final population (S, D) and its costs (S,).
+    history : :class:`DEHistory`.
+    n_evals : number of cost evaluations (members), initial population included.
+    """
+
+    best: np.ndarray
+    best_cost: float
+    population: np.ndarray
+    costs: np.ndarray
+    history: DEHistory
+    n_evals: int
+
+
+def check_settings(pop_size: int, generations: int, F: float, CR: float, strategy: str) -> None:
+    """Refuse settings DE cannot run with, naming the key and the value."""
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown DE strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
+    if int(pop_size) != pop_size or pop_size < MIN_POP[strategy]:
+        raise ValueError(f"de.pop_size={pop_size} is too small for {strategy}: it needs at least "
+                         f"{MIN_POP[strategy]} members")
+    if int(generations) != generations or generations < 0:
+        raise ValueError(f"de.generations must be a non-negative integer; got {generations}")
+    if not 0 < F <= 2:
+        raise ValueError(f"de.F must lie in (0, 2]; got {F}")
+    if not 0 <= CR <= 1:
+        raise ValueError(f"de.CR must lie in [0, 1]; got {CR}")
+
+
+def _distinct_others(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
+    """(n, k) indices: row i holds k distinct members, none equal to i, in uniformly random order."""
+    keys = rng.random((n, n))
+    np.fill_diagonal(keys, 2.0)
+    return np.argsort(keys, axis=1)[:, :k]
+
+
+def differential_evolution(
+    cost: Callable[[np.ndarray], np.ndarray],
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    pop_size: int = 30,
+    generations: int = 200,
+    F: float = 0.5,
+    CR: float = 0.9,
+    rng: np.random.Generator | int | np.random.SeedSequence,
+    init: np.ndarray | None = None,
+    penalty: bool = True,
+    strategy: str = "rand1bin",
+    callback: Callable[[int, float], None] | None = None,
+) -> DEResult:
+    """Minimise ``cost`` over the box ``[lower, upper]`` by differential evolution.
+
+    Parameters
+    ----------
+    cost : ``cost(pop (S, D)) -> (S,)``; NaN is read as ``+inf``.
+    lower, upper : (D,) search box; the initial population is uniform in it.
+    pop_size, generations : population size S and number of generations G.
+    F, CR : mutation scale factor and crossover probability.
+    rng : the only source of randomness (a Generator, or a seed for one).
+    init : optional (S, D) starting population (the two-step method starts from a previous final
+        population); ``pop_size`` must match it.
+    penalty : add the eq. 10 penalty to members outside the box.
+    strategy : ``"rand1bin"`` (the paper's) or ``"best1bin"``.
+    callback : called as ``callback(generation, best_cost)`` after every generation.
+
+    Returns
+    -------
+    DEResult
+    """
+    lower, upper = check_bounds(lower, upper)
+    check_settings(pop_size, generations, F, CR, strategy)
+    rng = np.random.default_rng(rng)
+    n_dim = lower.size
+
+    def evaluate(pop: np.ndarray) -> np.ndarray:
+        c = np.asarray(cost(pop), dtype=float).reshape(-1)
+        if c.shape != (pop.shape[0],):
+            raise ValueError(f"cost returned shape {c.shape} for a population of {pop.shape[0]}")
+        c = np.where(np.isnan(c), np.inf, c)
+        return c + box_penalty(pop, lower, upper) if penalty else c
+
+    if init is None:
+        pop = lower + rng.random((pop_size, n_dim)) * (upper - lower)
+    else:
+        pop = np.array(init, dtype=float)
+        if pop.shape != (pop_size, n_dim):
+            raise ValueError(f"init must have shape (pop_size, D) = ({pop_size}, {n_dim}); got {pop.shape}")
+        if not np.all(np.isfinite(pop)):
+            raise ValueError("init contains NaN or inf")
+    costs = evaluate(pop)
+
+    hist_pop = np.empty((generations + 1, pop_size, n_dim))
+    hist_costs = np.empty((generations + 1, pop_size))
+    hist_pop[0], hist_costs[0] = pop, costs
+    rows = np.arange(pop_size)
+    for g in range(1, generations + 1):
+        if strategy == "rand1bin":
+            r = _distinct_others(rng, pop_size, 3)
+            mutant = pop[r[:, 0]] + F * (pop[r[:, 1]] - pop[r[:, 2]])
+        else:
+            r = _distinct_others(rng, pop_size, 2)
+            mutant = pop[np.argmin(costs)] + F * (pop[r[:, 0]] - pop[r[:, 1]])
+        cross = rng.random((pop_size, n_dim)) < CR
+        cross[rows, rng.integers(0, n_dim, pop_size)] = True
+        trial = np.where(cross, mutant, pop)
+        trial_costs = evaluate(trial)
+        better = trial_costs <= costs
+        pop = np.where(better[:, None], trial, pop)
+        costs = np.where(better, trial_costs, costs)
+        hist_pop[g], hist_costs[g] = pop, costs
+        if callback is not None:
+            callback(g, float(costs.min()))
+
+    best_idx = np.argmin(hist_costs, axis=1)
+    history = DEHistory(
+        best_cost=hist_costs[np.arange(generations + 1), best_idx],
+        best_params=hist_pop[np.arange(generations + 1), best_idx],
+        population=hist_pop,
+        costs=hist_costs,
+    )
+    i = int(np.argmin(costs))
+    return DEResult(pop[i].copy(), float(costs[i]), pop, costs, history, pop_size * (generations + 1))

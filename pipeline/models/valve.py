@@ -1,0 +1,69 @@
+"""Base-excited valve models of section 8: input the base acceleration ``y''``, output the relative
+response acceleration ``u''``.
+
+Linear (eq. 18), parameters ``[P1, P2, P3]``:
+
+.. math:: \\ddot u + P_1 \\dot u + P_2 u = -P_3 \\ddot y .
+
+Bouc-Wen (eqs. 19-21), parameters ``[P1, ..., P6]``:
+
+.. math::
+
+    \\ddot u + P_1 \\dot u + P_2 u + z = -P_3 \\ddot y, \\qquad
+    \\dot z = P_4 \\dot u - (P_5 |\\dot u| |z| + P_6 \\dot u |z|^2).
+
+The output at sample ``i`` is the acceleration evaluated from the state and the held input there.
+"""
+
+from numba import njit
+
+from pipeline.models._kernels import FASTMATH
+from pipeline.models.base import generic_model
+
+LINEAR_PARAM_NAMES = ("P1", "P2", "P3")
+BOUCWEN_PARAM_NAMES = ("P1", "P2", "P3", "P4", "P5", "P6")
+
+
+@njit(fastmath=FASTMATH)
+def _linear_rhs(y, p, f, dy):
+    dy[0] = y[1]
+    dy[1] = -p[2] * f - p[0] * y[1] - p[1] * y[0]
+
+
+@njit(fastmath=FASTMATH)
+def _linear_acceleration(y, p, f):
+    return -p[2] * f - p[0] * y[1] - p[1] * y[0]
+
+
+@njit(fastmath=FASTMATH)
+def _boucwen_rhs(y, p, f, dy):
+    du = y[1]
+    z = y[2]
+    dy[0] = du
+    dy[1] = -p[2] * f - p[0] * du - p[1] * y[0] - z
+    dy[2] = p[3] * du - (p[4] * abs(du) * abs(z) + p[5] * du * z * z)
+
+
+@njit(fastmath=FASTMATH)
+def _boucwen_acceleration(y, p, f):
+    return -p[2] * f - p[0] * y[1] - p[1] * y[0] - y[2]
+
+
+LINEAR = generic_model(
+    "valve_linear",
+    LINEAR_PARAM_NAMES,
+    2,
+    _linear_rhs,
+    _linear_acceleration,
+    input_kind="base_acceleration",
+    output_kind="acceleration",
+)
+BOUCWEN = generic_model(
+    "valve_boucwen",
+    BOUCWEN_PARAM_NAMES,
+    3,
+    _boucwen_rhs,
+    _boucwen_acceleration,
+    input_kind="base_acceleration",
+    output_kind="acceleration",
+)
