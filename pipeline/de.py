@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.objective import check_bounds, penalty as box_penalty
+from pipeline.objective import check_bounds
+from pipeline.objective import penalty as box_penalty
 
 STRATEGIES = ("rand1bin", "best1bin")
 #: fewest members each strategy needs: the target plus the distinct members of its mutant
@@ -67,8 +68,10 @@ def check_settings(pop_size: int, generations: int, F: float, CR: float, strateg
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown DE strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
     if int(pop_size) != pop_size or pop_size < MIN_POP[strategy]:
-        raise ValueError(f"de.pop_size={pop_size} is too small for {strategy}: it needs at least "
-                         f"{MIN_POP[strategy]} members")
+        raise ValueError(
+            f"de.pop_size={pop_size} is too small for {strategy}: it needs at least "
+            f"{MIN_POP[strategy]} members"
+        )
     if int(generations) != generations or generations < 0:
         raise ValueError(f"de.generations must be a non-negative integer; got {generations}")
     if not 0 < F <= 2:

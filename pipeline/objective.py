@@ -34,8 +34,10 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray, names: Sequence[str] | No
         if not (np.isfinite(lower[i]) and np.isfinite(upper[i])):
             raise ValueError(f"bounds of {names[i]!r} must be finite; got [{lower[i]}, {upper[i]}]")
         if not lower[i] < upper[i]:
-            raise ValueError(f"lower bound of {names[i]!r} must be below its upper bound; got "
-                             f"lower={lower[i]}, upper={upper[i]}")
+            raise ValueError(
+                f"lower bound of {names[i]!r} must be below its upper bound; got "
+                f"lower={lower[i]}, upper={upper[i]}"
+            )
     return lower, upper
 
 

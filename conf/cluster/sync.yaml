@@ -1,0 +1,5 @@
+# Everything in this process, in order: for tests and debugging
+kind: sync
+n_workers: 1
+threads_per_worker: 1
+address: null

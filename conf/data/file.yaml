@@ -1,0 +1,11 @@
+# A measured dataset in the DESIGN.md layout: `data=file data.path=FILE` (data.path alone also works)
+kind: file
+path: ???
+n_samples: null
+fs: null
+force_rms: null
+seed: 0
+substeps: 1
+# used only for CSV files, which cannot carry the kinds
+input_kind: force
+output_kind: displacement

@@ -1,0 +1,6 @@
+pop_size: 30
+generations: 200
+F: 0.5
+CR: 0.9
+strategy: best1bin
+penalty: true

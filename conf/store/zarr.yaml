@@ -1,0 +1,2 @@
+# Every run in one Zarr store inside the output folder
+name: results.zarr

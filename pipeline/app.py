@@ -1,0 +1,49 @@
+"""The one library call behind the command line: run the sweep, then tables and figures."""
+
+import logging
+import time
+from dataclasses import replace
+
+from pipeline.config import AppConfig
+from pipeline.results import open_results
+from pipeline.store import StoreError
+from pipeline.sweep import run
+
+log = logging.getLogger(__name__)
+
+
+class UserError(RuntimeError):
+    """Something the user can fix, reported without a traceback."""
+
+
+def _print_single(store_path, app: AppConfig, wall: float) -> None:
+    ds = open_results(store_path).isel(run=0)
+    best = ds["best_params"].isel(generation=-1).values
+    ref = ds["true_params"].values
+    print(f"{'param':>8} {'reference':>12} {'estimate':>14} {'error %':>10}")
+    for name, r, b in zip(ds.param.values, ref, best, strict=True):
+        print(f"{name:>8} {r:12.6g} {b:14.8g} {100 * (b - r) / abs(r):10.2e}")
+    print(
+        f"MSE (eq. 8): {float(ds.best_cost.isel(generation=-1)):.3e} %   "
+        f"evaluations: {int(ds.n_evals)}   DE wall time: {float(ds.wall_time):.2f} s   total: {wall:.1f} s"
+    )
+
+
+def run_app(app: AppConfig) -> None:
+    """Run what ``app`` describes and report it; every run ends by printing the output folder."""
+    start = time.perf_counter()
+    if app.sweep is None:
+        # one run: starting a cluster would cost more than the run itself
+        app = replace(app, cluster=replace(app.cluster, kind="sync"))
+    try:
+        store_path = run(app, progress=app.sweep is not None)
+    except StoreError as err:
+        raise UserError(str(err)) from None
+    if app.sweep is None:
+        _print_single(store_path, app, time.perf_counter() - start)
+    else:
+        from pipeline.report import build_reports
+
+        build_reports(app.output_dir, print_tables=True)
+        print(f"{app.sweep.name}: done in {time.perf_counter() - start:.1f} s")
+    print(f"Output folder: {app.output_dir.resolve()}")

@@ -1,0 +1,144 @@
+"""Where runs execute: in this process (``sync``) or on Dask (local, an address, SLURM or PBS).
+
+Each executor maps a function over tasks and yields ``(index, result)`` pairs as they finish, so
+the single writer in the driver can store every run the moment it completes. Workers are processes
+with one thread each; the numba kernels are compiled once per worker by a plugin before any run
+(a restarted worker compiles again), not inside every task.
+"""
+
+import contextlib
+import logging
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from pipeline.config import ClusterConfig
+
+log = logging.getLogger(__name__)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernels every run needs."""
+    import numpy as np
+
+    from pipeline.models import boucwen, get_model, model_names
+
+    u = np.zeros(16)
+    boucwen.cost(boucwen.REFERENCE[None], u, np.arange(16.0), 0.004)
+    for name in model_names():
+        m = get_model(name)
+        m.cost(np.ones((1, m.n_params)), u, np.arange(16.0), 0.004)
+
+
+class SyncExecutor:
+    """Runs every task in order in this process; for tests and debugging."""
+
+    dashboard_link = None
+
+    def map_unordered(
+        self, fn: Callable, items: Sequence[tuple[int, Any]]
+    ) -> Iterator[tuple[int, Any, BaseException | None]]:
+        for index, item in items:
+            try:
+                yield index, fn(item), None
+            except Exception as err:  # a failed run is recorded, the sweep goes on
+                yield index, None, err
+
+
+class DaskExecutor:
+    """Submits every task to a ``distributed.Client`` and yields them as they complete."""
+
+    def __init__(self, client):
+        self.client = client
+        self.dashboard_link = client.dashboard_link
+
+    def map_unordered(
+        self, fn: Callable, items: Sequence[tuple[int, Any]]
+    ) -> Iterator[tuple[int, Any, BaseException | None]]:
+        from distributed import as_completed
+
+        # explicit keys: identical-looking arguments must never be merged into one task
+        futures = {}
+        for index, item in items:
+            fut = self.client.submit(fn, item, key=f"run-{index}-{getattr(item, 'key', index)}", pure=False)
+            futures[fut] = index
+        for fut in as_completed(futures):
+            index = futures.pop(fut)
+            try:
+                result = fut.result()
+            except Exception as err:
+                yield index, None, err
+            else:
+                yield index, result, None
+            fut.release()
+
+
+def _warmup_plugin():
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class Warmup(WorkerPlugin):
+        name = "pipeline-warmup"
+
+        def setup(self, worker):  # runs on every worker, including ones started later
+            warm_up()
+
+    return Warmup()
+
+
+def jobqueue_cluster(cfg: ClusterConfig):
+    """A dask-jobqueue cluster object (not yet scaled) for ``slurm`` or ``pbs``."""
+    import dask_jobqueue
+
+    cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[cfg.kind]
+    kwargs: dict[str, Any] = {
+        "cores": cfg.threads_per_worker,
+        "processes": 1,
+        "memory": cfg.memory,
+        "walltime": cfg.walltime,
+        "job_extra_directives": list(cfg.job_extra_directives),
+        # the same interpreter and environment on the compute nodes as here
+        "python": sys.executable,
+    }
+    if cfg.queue:
+        kwargs["queue"] = cfg.queue
+    if cfg.account:
+        kwargs["account"] = cfg.account
+    return cls(**kwargs)
+
+
+@contextlib.contextmanager
+def executor(cfg: ClusterConfig) -> Iterator[SyncExecutor | DaskExecutor]:
+    """The executor ``cfg`` asks for; a Dask cluster it starts is closed on exit."""
+    if cfg.kind == "sync":
+        warm_up()
+        yield SyncExecutor()
+        return
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if cfg.kind == "local":
+        # numba and BLAS each think they own the machine: one thread per worker process
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        cluster = LocalCluster(
+            n_workers=cfg.n_workers,
+            threads_per_worker=cfg.threads_per_worker,
+            processes=True,
+            dashboard_address=":0",
+        )
+        client = Client(cluster)
+    elif cfg.kind == "address":
+        client = Client(cfg.address, timeout="30s")
+    else:
+        cluster = jobqueue_cluster(cfg)
+        cluster.scale(jobs=cfg.n_workers)
+        client = Client(cluster)
+    try:
+        client.register_plugin(_warmup_plugin())
+        with contextlib.suppress(Exception):  # older schedulers cannot forward logs
+            client.forward_logging()
+        yield DaskExecutor(client)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,268 @@
+"""Configuration schemas: the only module besides ``__main__`` that touches Hydra or OmegaConf.
+
+``from_hydra`` turns the composed ``DictConfig`` into plain frozen dataclasses and validates them,
+so that every bad value is refused, named, before any work is dispatched. Library functions below
+this layer take these dataclasses or plain keywords, never a ``DictConfig``.
+"""
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from pipeline.de import check_settings
+from pipeline.models import get_model, model_names
+from pipeline.objective import check_bounds
+
+CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
+NOISE_KINDS = ("output", "force_disturbance", "input_noise")
+STUDY_KINDS = ("noise", "ranges")
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot be run; the message names the key and the value."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``."""
+
+    name: str
+    param_names: tuple[str, ...]
+    reference: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    free: tuple[bool, ...]
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    kind: str = "simulated"
+    path: str | None = None
+    n_samples: int = 2500
+    fs: float = 250.0
+    force_rms: float = 9.92
+    seed: int = 0
+    substeps: int = 1
+    input_kind: str = "force"
+    output_kind: str = "displacement"
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.fs
+
+
+@dataclass(frozen=True)
+class DEConfig:
+    pop_size: int = 30
+    generations: int = 200
+    F: float = 0.5
+    CR: float = 0.9
+    strategy: str = "rand1bin"
+    penalty: bool = True
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    kind: str = "local"
+    n_workers: int | None = 2
+    threads_per_worker: int = 1
+    address: str | None = None
+    queue: str | None = None
+    account: str | None = None
+    memory: str = "2GiB"
+    walltime: str = "01:00:00"
+    job_extra_directives: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """One study of a sweep: ``noise`` (levels x noise kinds x seeds) or ``ranges`` (stages)."""
+
+    name: str
+    kind: str
+    seeds: int
+    de: DEConfig
+    noise_kinds: tuple[str, ...] = ("output",)
+    levels: tuple[float, ...] = (0.0,)
+    stages: int = 1
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    name: str
+    studies: tuple[StudyConfig, ...]
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    model: ModelConfig
+    data: DataConfig
+    de: DEConfig
+    cluster: ClusterConfig
+    store_name: str = "results.zarr"
+    seed: int = 0
+    sweep: SweepConfig | None = None
+    output_dir: Path = Path(".")
+    resolved: dict[str, Any] = field(default_factory=dict)
+
+
+def _model_config(node: DictConfig) -> ModelConfig:
+    name = node.get("name")
+    try:
+        model = get_model(name)
+    except KeyError:
+        raise ConfigError(f"model={name!r} is not a known model; known: {', '.join(model_names())}") from None
+    params = node.get("params") or {}
+    unknown = set(params) - set(model.param_names)
+    if unknown:
+        raise ConfigError(
+            f"model.params has unknown parameters {sorted(unknown)} for model {name!r}; "
+            f"its parameters are {list(model.param_names)}"
+        )
+    missing = [p for p in model.param_names if p not in params]
+    if missing:
+        raise ConfigError(f"model.params is missing {missing} for model {name!r}")
+    rows = []
+    for p in model.param_names:
+        entry = params[p]
+        for key in ("reference", "lower", "upper"):
+            value = entry.get(key)
+            if value is None or not np.isfinite(float(value)):
+                raise ConfigError(f"model.params.{p}.{key} must be a finite number; got {value!r}")
+        rows.append(
+            (float(entry.reference), float(entry.lower), float(entry.upper), bool(entry.get("free", True)))
+        )
+    ref, lo, hi, free = (tuple(col) for col in zip(*rows, strict=True))
+    try:
+        check_bounds(np.array(lo), np.array(hi), [f"model.params.{p}" for p in model.param_names])
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    if not any(free):
+        raise ConfigError(f"model {name!r}: every parameter is fixed (free: false); nothing to identify")
+    return ModelConfig(name, model.param_names, ref, lo, hi, free)
+
+
+def _de_config(node: Any) -> DEConfig:
+    de = DEConfig(**{k: node[k] for k in node})
+    try:
+        check_settings(de.pop_size, de.generations, de.F, de.CR, de.strategy)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    return de
+
+
+def _data_config(node: DictConfig) -> DataConfig:
+    values = {k: node[k] for k in node}
+    if values.get("path") is not None and values.get("kind") == "simulated":
+        values["kind"] = "file"  # `data.path=FILE` alone is enough
+    if values["kind"] == "file":
+        defaults = DataConfig()
+        values = {k: (defaults.__dict__[k] if v is None else v) for k, v in values.items()}
+    data = DataConfig(**values)
+    if data.kind not in ("simulated", "file"):
+        raise ConfigError(f"data.kind={data.kind!r} is not one of 'simulated', 'file'")
+    if data.kind == "file" and not Path(str(data.path)).exists():
+        raise ConfigError(f"data.path={data.path!r} does not exist")
+    if data.kind == "simulated":
+        if int(data.n_samples) != data.n_samples or data.n_samples < 10:
+            raise ConfigError(f"data.n_samples must be an integer of at least 10; got {data.n_samples}")
+        for key in ("fs", "force_rms"):
+            if not float(getattr(data, key)) > 0:
+                raise ConfigError(f"data.{key} must be positive; got {getattr(data, key)}")
+    if int(data.substeps) != data.substeps or data.substeps < 1:
+        raise ConfigError(f"data.substeps must be a positive integer; got {data.substeps}")
+    return data
+
+
+def _cluster_config(node: DictConfig) -> ClusterConfig:
+    values = {k: node[k] for k in node}
+    if "job_extra_directives" in values:
+        values["job_extra_directives"] = tuple(values["job_extra_directives"] or ())
+    cluster = ClusterConfig(**values)
+    if cluster.kind not in CLUSTER_KINDS:
+        raise ConfigError(f"cluster.kind={cluster.kind!r} is not one of {', '.join(CLUSTER_KINDS)}")
+    if cluster.kind == "address" and not cluster.address:
+        raise ConfigError("cluster=address needs cluster.address=tcp://HOST:PORT")
+    if cluster.kind in ("local", "slurm", "pbs") and not (cluster.n_workers and cluster.n_workers >= 1):
+        raise ConfigError(f"cluster.n_workers must be at least 1; got {cluster.n_workers}")
+    return cluster
+
+
+def _study_configs(
+    node: DictConfig, base_de: DEConfig, de_from_command_line: bool
+) -> tuple[StudyConfig, ...]:
+    studies = node.get("studies") or {}
+    if not studies:
+        raise ConfigError(f"sweep {node.get('name')!r} defines no studies")
+    out = []
+    for name, s in studies.items():
+        kind = s.get("kind")
+        if kind not in STUDY_KINDS:
+            raise ConfigError(f"sweep.studies.{name}.kind={kind!r} is not one of {', '.join(STUDY_KINDS)}")
+        seeds = node.get("seeds") if node.get("seeds") is not None else s.get("seeds")
+        if seeds is None or int(seeds) != seeds or seeds < 1:
+            raise ConfigError(f"sweep.seeds must be a positive integer; got {seeds!r}")
+        de = base_de
+        # a study's own DE settings give way to DE settings given on the command line
+        if s.get("de") and not de_from_command_line:
+            de = _de_config({**base_de.__dict__, **OmegaConf.to_container(s.de)})
+        noise_kinds = tuple(s.get("noise_kinds") or ("output",))
+        for nk in noise_kinds:
+            if nk not in NOISE_KINDS:
+                raise ConfigError(
+                    f"sweep.studies.{name}.noise_kinds has {nk!r}; known: {', '.join(NOISE_KINDS)}"
+                )
+        levels = tuple(float(v) for v in (s.get("levels") or (0.0,)))
+        for v in levels:
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError(f"sweep.studies.{name}.levels: NSR must be >= 0; got {v}")
+        stages = int(s.get("stages") or 1)
+        if stages < 1:
+            raise ConfigError(f"sweep.studies.{name}.stages must be at least 1; got {stages}")
+        if kind == "ranges" and seeds < 2:
+            raise ConfigError(
+                f"sweep {name!r}: the range reduction (eq. 13) needs at least 2 runs; got {seeds}"
+            )
+        out.append(StudyConfig(str(name), kind, int(seeds), de, noise_kinds, levels, stages))
+    return tuple(out)
+
+
+def from_hydra(
+    cfg: DictConfig, *, output_dir: Path, overrides: list[str] | tuple[str, ...] = ()
+) -> AppConfig:
+    """Validate the composed config and turn it into an :class:`AppConfig`.
+
+    Parameters
+    ----------
+    cfg : the composed Hydra config.
+    output_dir : the run's output folder (Hydra's ``runtime.output_dir``).
+    overrides : the command-line overrides, to tell settings the user chose from defaults.
+
+    Raises
+    ------
+    ConfigError
+        naming the key and the value, for anything that cannot run.
+    """
+    de = _de_config(cfg.de)
+    de_from_command_line = any(o.lstrip("+~").split("=")[0].split(".")[0] == "de" for o in overrides)
+    sweep = None
+    if cfg.get("sweep") is not None:
+        sweep = SweepConfig(str(cfg.sweep.name), _study_configs(cfg.sweep, de, de_from_command_line))
+    return AppConfig(
+        model=_model_config(cfg.model),
+        data=_data_config(cfg.data),
+        de=de,
+        cluster=_cluster_config(cfg.cluster),
+        store_name=str(cfg.store.name),
+        seed=int(cfg.seed),
+        sweep=sweep,
+        output_dir=Path(output_dir),
+        resolved=OmegaConf.to_container(cfg, resolve=True),
+    )
+
+
+def with_output_dir(app: AppConfig, output_dir: Path) -> AppConfig:
+    return replace(app, output_dir=Path(output_dir))

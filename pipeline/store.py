@@ -1,0 +1,158 @@
+"""The Zarr results store: a template written first, then each finished run into its own region.
+
+Crash safety rests on three rules. The template (every array, metadata and the run coordinates) is
+written once before any run is dispatched; one chunk per run along ``run`` means no two runs share
+a chunk; and a run's ``status`` is written only after all its data, so a run interrupted half-way is
+never marked done and is simply recomputed on resume. Only the driver process writes.
+
+Zarr format 2 is used because its fixed-width strings are a stable, portable encoding; strings in
+format 3 are not yet specified and zarr-python warns that they may become unreadable.
+"""
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import dask.array as da
+import numpy as np
+import xarray as xr
+
+from pipeline.schema import RUN_COORDS, STATUS_DONE, STATUS_PENDING, VARIABLES, fill_value
+
+STORE_FORMAT = "pipeline-results/1"
+ZARR_FORMAT = 2
+
+
+class StoreError(RuntimeError):
+    """The path holds something that is not this sweep's store; nothing was written to it."""
+
+
+def signature(run_keys: Sequence[str], sizes: dict[str, int], param_names: Sequence[str]) -> str:
+    """What makes a store the same sweep: its run keys, array sizes and parameter names."""
+    text = json.dumps([list(run_keys), sorted(sizes.items()), list(param_names)])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _template(
+    coords: dict[str, Sequence],
+    time: np.ndarray,
+    sizes: dict[str, int],
+    param_names: Sequence[str],
+    attrs: dict[str, Any],
+) -> xr.Dataset:
+    n_runs = len(coords["run_key"])
+    shape = {"run": n_runs, **sizes, "time": len(time), "param": len(param_names)}
+    data_vars = {}
+    for name, dims in VARIABLES.items():
+        dims_shape = tuple(shape[d] for d in dims)
+        chunks = (1, *dims_shape[1:])
+        # dask-backed so that compute=False writes metadata only: no chunk is written for a pending run
+        data_vars[name] = (dims, da.full(dims_shape, np.nan, chunks=chunks))
+    run_coords = {}
+    for name, dtype in RUN_COORDS.items():
+        if name in coords:
+            values = np.asarray(coords[name]).astype(dtype)
+        elif name == "status":
+            values = np.full(n_runs, STATUS_PENDING, dtype=dtype)
+        else:
+            values = np.full(n_runs, fill_value(dtype), dtype=dtype)
+        run_coords[name] = ("run", values)
+    return xr.Dataset(
+        data_vars,
+        coords={
+            **run_coords,
+            "param": ("param", np.asarray(param_names, dtype="<U32")),
+            "generation": ("generation", np.arange(shape["generation"])),
+            "time": ("time", np.asarray(time, dtype=float)),
+        },
+        attrs=attrs,
+    )
+
+
+class ResultsStore:
+    """A sweep's store at ``path``. Use :meth:`open_or_create`."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    @classmethod
+    def open_or_create(
+        cls,
+        path: Path,
+        coords: dict[str, Sequence],
+        time: np.ndarray,
+        sizes: dict[str, int],
+        param_names: Sequence[str],
+        attrs: dict[str, Any],
+    ) -> "ResultsStore":
+        """Create the template, or reopen a store this same sweep made (to resume it).
+
+        Parameters
+        ----------
+        path : where the store lives.
+        coords : run coordinates, each a sequence over runs; ``run_key`` is required.
+        time : (N,) sample times in seconds.
+        sizes : ``{"generation": G + 1, "member": S}``.
+        param_names : the ``param`` coordinate.
+        attrs : stored as dataset attributes (the resolved config, versions, commit).
+
+        Raises
+        ------
+        StoreError
+            if ``path`` exists but is not a store of this sweep; it is left untouched.
+        """
+        path = Path(path)
+        sig = signature(coords["run_key"], {**sizes, "time": len(time)}, param_names)
+        if path.exists():
+            try:
+                existing = xr.open_zarr(path, consolidated=False)
+            except Exception as err:
+                raise StoreError(
+                    f"{path} exists but is not a readable Zarr store ({err}); "
+                    "move it away or choose another hydra.run.dir"
+                ) from None
+            if existing.attrs.get("store_format") != STORE_FORMAT:
+                raise StoreError(
+                    f"{path} is not a pipeline results store (store_format="
+                    f"{existing.attrs.get('store_format')!r}); nothing was overwritten"
+                )
+            if existing.attrs.get("signature") != sig:
+                raise StoreError(
+                    f"{path} holds a different sweep (other runs, sizes or parameters); "
+                    "nothing was overwritten: choose another hydra.run.dir"
+                )
+            return cls(path)
+        attrs = {**attrs, "store_format": STORE_FORMAT, "signature": sig}
+        template = _template(coords, time, sizes, param_names, attrs)
+        tmp = path.with_name(path.name + ".partial")
+        if tmp.exists():
+            shutil.rmtree(tmp)  # a template whose writing was interrupted holds no results
+        template.to_zarr(tmp, mode="w-", compute=False, zarr_format=ZARR_FORMAT, consolidated=False)
+        os.replace(tmp, path)  # the store appears only once its template is complete
+        return cls(path)
+
+    def status(self) -> np.ndarray:
+        """The status of every run, read fresh from disk."""
+        return xr.open_zarr(self.path, consolidated=False)["status"].values
+
+    def pending(self) -> np.ndarray:
+        """Indices of the runs not yet done."""
+        return np.flatnonzero(self.status() != STATUS_DONE)
+
+    def write_run(self, index: int, run: xr.Dataset) -> None:
+        """Write one run's dataset (``run`` of length 1) into region ``index``; its status last."""
+        region = {"run": slice(index, index + 1)}
+        run = run.drop_vars([v for v in ("param", "time", "generation") if v in run.variables])
+        run = run.drop_attrs()
+        for name, dtype in RUN_COORDS.items():
+            if name in run.variables:
+                run[name] = run[name].astype(dtype)
+        body = run.drop_vars("status")
+        body.to_zarr(self.path, region=region, mode="r+", consolidated=False)
+        run[["status"]].reset_coords()[["status"]].to_zarr(
+            self.path, region=region, mode="r+", consolidated=False
+        )
