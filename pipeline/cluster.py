@@ -1,7 +1,7 @@
 """Where runs execute: in this process (``sync``) or on Dask (local, an address, SLURM or PBS).
 
-Each executor maps a function over tasks and yields ``(index, result)`` pairs as they finish, so
-the single writer in the driver can store every run the moment it completes. Workers are processes
+Each executor maps a function over tasks and yields batches of ``(index, result, error)`` as they
+finish, so the single writer in the driver can store runs as soon as they complete. Workers are processes
 with one thread each; the numba kernels are compiled once per worker by a plugin before any run
 (a restarted worker compiles again), not inside every task.
 """
@@ -16,6 +16,9 @@ from typing import Any
 from pipeline.config import ClusterConfig
 
 log = logging.getLogger(__name__)
+
+#: what an executor yields per task: its index, its result or None, and the error it raised
+Outcome = tuple[int, Any, BaseException | None]
 
 
 def warm_up() -> None:
@@ -36,14 +39,12 @@ class SyncExecutor:
 
     dashboard_link = None
 
-    def map_unordered(
-        self, fn: Callable, items: Sequence[tuple[int, Any]]
-    ) -> Iterator[tuple[int, Any, BaseException | None]]:
+    def map_batches(self, fn: Callable, items: Sequence[tuple[int, Any]]) -> Iterator[list[Outcome]]:
         for index, item in items:
             try:
-                yield index, fn(item), None
+                yield [(index, fn(item), None)]
             except Exception as err:  # a failed run is recorded, the sweep goes on
-                yield index, None, err
+                yield [(index, None, err)]
 
 
 class DaskExecutor:
@@ -53,9 +54,7 @@ class DaskExecutor:
         self.client = client
         self.dashboard_link = client.dashboard_link
 
-    def map_unordered(
-        self, fn: Callable, items: Sequence[tuple[int, Any]]
-    ) -> Iterator[tuple[int, Any, BaseException | None]]:
+    def map_batches(self, fn: Callable, items: Sequence[tuple[int, Any]]) -> Iterator[list[Outcome]]:
         from distributed import as_completed
 
         # explicit keys: identical-looking arguments must never be merged into one task
@@ -63,15 +62,17 @@ class DaskExecutor:
         for index, item in items:
             fut = self.client.submit(fn, item, key=f"run-{index}-{getattr(item, 'key', index)}", pure=False)
             futures[fut] = index
-        for fut in as_completed(futures):
-            index = futures.pop(fut)
-            try:
-                result = fut.result()
-            except Exception as err:
-                yield index, None, err
-            else:
-                yield index, result, None
-            fut.release()
+        # batches(): whatever has finished since the last batch, so the writer keeps up in bulk
+        for batch in as_completed(futures).batches():
+            outcomes = []
+            for fut in batch:
+                index = futures.pop(fut)
+                try:
+                    outcomes.append((index, fut.result(), None))
+                except Exception as err:
+                    outcomes.append((index, None, err))
+                fut.release()
+            yield outcomes
 
 
 def _warmup_plugin():
@@ -116,6 +117,8 @@ def executor(cfg: ClusterConfig) -> Iterator[SyncExecutor | DaskExecutor]:
         return
     from distributed import Client, LocalCluster
 
+    # the scheduler's routine INFO lines would bury the progress bar and the results
+    logging.getLogger("distributed").setLevel(logging.WARNING)
     cluster = None
     if cfg.kind == "local":
         # numba and BLAS each think they own the machine: one thread per worker process

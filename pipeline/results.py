@@ -29,3 +29,17 @@ def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
     if done_only:
         ds = ds.isel(run=(ds["status"] == STATUS_DONE).values)
     return ds
+
+
+#: per-run variables small enough to hold in memory for tables and figures
+SUMMARY_VARIABLES = ("best_cost", "best_params", "mse_clean", "true_params", "lower", "upper")
+
+
+def final_summary(ds: xr.Dataset) -> xr.Dataset:
+    """Each run's final best vector and cost with its truth, box and clean MSE, loaded in memory.
+
+    Reading these once, rather than indexing the lazy store per table row, keeps tables fast.
+    """
+    present = [v for v in SUMMARY_VARIABLES if v in ds]
+    out = ds[present].drop_vars([c for c in ds.coords if c not in ds[present].coords], errors="ignore")
+    return out.isel(generation=-1).load()

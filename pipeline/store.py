@@ -9,6 +9,7 @@ Zarr format 2 is used because its fixed-width strings are a stable, portable enc
 format 3 are not yet specified and zarr-python warns that they may become unreadable.
 """
 
+import asyncio
 import hashlib
 import json
 import os
@@ -20,11 +21,17 @@ from typing import Any
 import dask.array as da
 import numpy as np
 import xarray as xr
+import zarr.api.asynchronous as zarr_async
+from zarr.core.sync import sync
 
 from pipeline.schema import RUN_COORDS, STATUS_DONE, STATUS_PENDING, VARIABLES, fill_value
 
 STORE_FORMAT = "pipeline-results/1"
 ZARR_FORMAT = 2
+
+
+#: run coordinates fixed when the template is written; a run's write leaves them alone
+_TEMPLATE_COORDS = ("run_key", "study", "noise_kind", "nsr", "stage", "seed", "experiment")
 
 
 class StoreError(RuntimeError):
@@ -78,6 +85,7 @@ class ResultsStore:
 
     def __init__(self, path: Path):
         self.path = Path(path)
+        self._arrays = None
 
     @classmethod
     def open_or_create(
@@ -143,16 +151,36 @@ class ResultsStore:
         """Indices of the runs not yet done."""
         return np.flatnonzero(self.status() != STATUS_DONE)
 
-    def write_run(self, index: int, run: xr.Dataset) -> None:
-        """Write one run's dataset (``run`` of length 1) into region ``index``; its status last."""
-        region = {"run": slice(index, index + 1)}
-        run = run.drop_vars([v for v in ("param", "time", "generation") if v in run.variables])
-        run = run.drop_attrs()
-        for name, dtype in RUN_COORDS.items():
-            if name in run.variables:
-                run[name] = run[name].astype(dtype)
-        body = run.drop_vars("status")
-        body.to_zarr(self.path, region=region, mode="r+", consolidated=False)
-        run[["status"]].reset_coords()[["status"]].to_zarr(
-            self.path, region=region, mode="r+", consolidated=False
+    def write_runs(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
+        """Write finished runs, each a dataset with ``run`` of length 1, into their rows; then
+        their statuses, so that a crash in between leaves them pending, never half done.
+
+        Each assignment replaces whole chunks of one run only (one chunk per run). All arrays of a
+        batch are written concurrently through zarr's asynchronous API: a write costs about a
+        millisecond of latency per array and little else, so one batch of many runs amortises it.
+        """
+        if runs:
+            sync(self._write_async(runs))
+
+    async def _write_async(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
+        if self._arrays is None:  # metadata never changes after the template: open the arrays once
+            group = await zarr_async.open_group(self.path, mode="r+", zarr_format=ZARR_FORMAT)
+            names = [*VARIABLES, *(n for n in RUN_COORDS if n not in _TEMPLATE_COORDS)]
+            self._arrays = dict(
+                zip(names, await asyncio.gather(*(group.getitem(n) for n in names)), strict=True)
+            )
+        arrays = self._arrays
+        names = [n for n in arrays if n != "status"]
+        writes = []
+        for index, run in runs:
+            for name in names:
+                dtype = RUN_COORDS.get(name, "float64")
+                writes.append(arrays[name].setitem(index, np.asarray(run[name].values[0]).astype(dtype)))
+        await asyncio.gather(*writes)
+        status = arrays["status"]
+        await asyncio.gather(
+            *(
+                status.setitem(index, np.asarray(run["status"].values[0]).astype(RUN_COORDS["status"]))
+                for index, run in runs
+            )
         )

@@ -182,6 +182,7 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
     if n_done:
         log.info("resuming %s: %d of %d runs already done", store.path, n_done, n_total)
     failures = []
+    write_time = 0.0
     start = time.perf_counter()
     with (
         executor(app.cluster) as ex,
@@ -206,14 +207,22 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
                 lower, upper = _stage_bounds(store.path, app, stage)
                 specs = _study_stage(app, stage.study, stage.number, (lower, upper)).specs
             by_index = {index_of[s.key]: s for s in specs}
-            for index, result, err in ex.map_unordered(run_one, [(i, by_index[i]) for i in todo_idx]):
-                if err is not None:
-                    failures.append((by_index[index].key, err))
-                    log.error("run %s failed: %r", by_index[index].key, err)
-                else:
-                    store.write_run(index, result)
-                bar.update(1)
-    log.info("%d runs in %.1f s", n_total - n_done, time.perf_counter() - start)
+            for batch in ex.map_batches(run_one, [(i, by_index[i]) for i in todo_idx]):
+                for index, _, err in batch:
+                    if err is not None:
+                        failures.append((by_index[index].key, err))
+                        log.error("run %s failed: %r", by_index[index].key, err)
+                t0 = time.perf_counter()
+                store.write_runs([(index, result) for index, result, err in batch if err is None])
+                write_time += time.perf_counter() - t0
+                bar.update(len(batch))
+    elapsed = time.perf_counter() - start
+    log.info(
+        "%d runs in %.1f s (%.1f %% of it writing the store)",
+        n_total - n_done,
+        elapsed,
+        100 * write_time / max(elapsed, 1e-9),
+    )
     if failures:
         raise RuntimeError(
             f"{len(failures)} of {n_total} runs failed (first: {failures[0][0]}: "

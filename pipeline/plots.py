@@ -1,0 +1,189 @@
+"""Figures (PNG) from the results store: overlays and hysteresis loops as in the paper's Figs 5-7,
+convergence with quantile bands across seeds, and parameter scatter across seeds."""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
+
+from pipeline.models import boucwen, get_model
+
+#: seconds of record shown in time-domain overlays
+WINDOW_S = 2.0
+#: seconds of record drawn in hysteresis loops: longer records only overdraw the same loops
+LOOP_WINDOW_S = 4.0
+
+
+def boucwen_states(params: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
+    """States ``(N, 3)`` = (x, v, z) of eq. 11, by the same RK4 as the kernels, for plotting loops.
+
+    A plain Python loop: one member, called a handful of times per figure.
+    """
+    m, c, alpha, beta, a = (float(p) for p in params)
+    h = dt / substeps
+
+    def rhs(s, f):
+        _x, v, z = s
+        return np.array([v, (f - c * v - z) / m, -alpha * abs(v) * z * abs(z) - beta * v * z * z + a * v])
+
+    out = np.zeros((len(u), 3))
+    s = np.zeros(3)
+    for i in range(len(u) - 1):
+        for _ in range(substeps):
+            k1 = rhs(s, u[i])
+            k2 = rhs(s + 0.5 * h * k1, u[i])
+            k3 = rhs(s + 0.5 * h * k2, u[i])
+            k4 = rhs(s + h * k3, u[i])
+            s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[i + 1] = s
+    return out
+
+
+def _final_best(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    fin = ds[["best_params", "best_cost"]].isel(generation=-1).load()
+    return fin.best_params.values, fin.best_cost.values
+
+
+def _record(ds: xr.Dataset, name: str, run: int, n: int | None = None) -> np.ndarray:
+    """One run's record, read alone: indexing before ``.values`` avoids loading every run."""
+    return ds[name].isel(run=run, time=slice(0, n)).values
+
+
+def _save(fig, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def overlay(ds: xr.Dataset, path: Path, title: str) -> Path:
+    """Per NSR level: the reference the fit saw against the best run's prediction (Fig. 7)."""
+    model = get_model(ds.attrs["model"])
+    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
+    best, cost = _final_best(ds)
+    levels = np.unique(ds.nsr.values)
+    n = int(min(ds.sizes["time"], round(WINDOW_S / dt)))
+    fig, axes = plt.subplots(
+        int(np.ceil(len(levels) / 2)),
+        2,
+        figsize=(11, 1.9 * np.ceil(len(levels) / 2)),
+        sharex=True,
+        squeeze=False,
+    )
+    t = ds.time.values[:n]
+    for ax, nsr in zip(axes.T.ravel(), levels, strict=False):
+        at = np.flatnonzero((ds.nsr == nsr).values)
+        i = at[np.argmin(cost[at])]
+        u = _record(ds, "input", i, n)
+        pred = model.simulate(best[i], u, dt, substeps=substeps)
+        ax.plot(t, _record(ds, "reference", i, n), "k-", lw=0.8, label="reference")
+        ax.plot(t, pred[:n], "r--", lw=0.8, label="identified")
+        ax.set_title(f"NSR {nsr:g} %: MSE {cost[i]:.3g} %", fontsize=9)
+    for ax in axes.T.ravel()[len(levels) :]:
+        ax.axis("off")
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def hysteresis(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
+    """Hysteretic force against displacement, reference against the best run of each group value
+    (NSR level or stage), as in Figs 5-6."""
+    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
+    best, cost = _final_best(ds)
+    groups = np.unique(ds[group].values)
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3), squeeze=False)
+    for ax, g in zip(axes[0], groups, strict=True):
+        at = np.flatnonzero((ds[group] == g).values)
+        i = at[np.argmin(cost[at])]
+        u = _record(ds, "input", i, round(LOOP_WINDOW_S / dt))
+        ref_states = boucwen_states(ds.true_params.isel(run=i).values, u, dt, substeps)
+        fit_states = boucwen_states(best[i], u, dt, substeps)
+        ax.plot(ref_states[:, 0], ref_states[:, 2], "k-", lw=0.6, label="reference")
+        ax.plot(fit_states[:, 0], fit_states[:, 2], "r--", lw=0.6, label="identified")
+        ax.set_title(f"{group} {g:g}", fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0, 0].set_ylabel("z (N)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def convergence(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
+    """Best cost per generation: median and 10-90 % band across the seeds of each group value."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    gen = ds.generation.values
+    bc = ds.best_cost.load().values
+    for g in np.unique(ds[group].values):
+        at = (ds[group] == g).values
+        q = np.nanquantile(np.where(np.isfinite(bc[at]), bc[at], np.nan), [0.1, 0.5, 0.9], axis=0)
+        (line,) = ax.semilogy(gen, q[1], lw=1.2, label=f"{group} {g:g}")
+        ax.fill_between(gen, q[0], q[2], color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best cost (MSE % + penalty)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def scatter(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
+    """Every seed's final estimate of each parameter against the group value, reference dashed."""
+    best, _ = _final_best(ds)
+    names = [str(p) for p in ds.param.values]
+    x = ds[group].values
+    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names), 2.8), squeeze=False)
+    for j, (ax, p) in enumerate(zip(axes[0], names, strict=True)):
+        jitter = 1 + 0.04 * (np.random.default_rng(j).random(len(x)) - 0.5)  # fixed, only for legibility
+        ax.plot(x * jitter, best[:, j], ".", ms=3, alpha=0.6)
+        ax.axhline(float(ds.true_params.isel(run=0, param=j)), color="k", ls="--", lw=0.8)
+        if group == "nsr" and np.all(x > 0):
+            ax.set_xscale("log")
+        ax.set_title(p)
+        ax.set_xlabel(group)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
+    """Every figure the stored studies support."""
+    paths = []
+    for study in np.unique(ds.study.values):
+        sub = ds.isel(run=(ds.study == study).values)
+        is_boucwen = ds.attrs.get("model") == boucwen.MODEL.name
+        if study == "identify":
+            continue
+        if sub.stage.values.max() > 1:
+            paths.append(
+                convergence(sub, "stage", folder / f"{study}_convergence.png", f"{study}: convergence")
+            )
+            paths.append(
+                scatter(sub, "stage", folder / f"{study}_scatter.png", f"{study}: estimates per stage")
+            )
+            if is_boucwen:
+                paths.append(
+                    hysteresis(
+                        sub,
+                        "stage",
+                        folder / f"{study}_hysteresis.png",
+                        f"{study}: lowest-MSE run per stage (Figs 5-6)",
+                    )
+                )
+            continue
+        for kind in np.unique(sub.noise_kind.values):
+            k = sub.isel(run=(sub.noise_kind == kind).values)
+            stem = f"{study}_{kind}"
+            paths.append(overlay(k, folder / f"{stem}_overlay.png", f"{stem}: best run per level (Fig. 7)"))
+            paths.append(convergence(k, "nsr", folder / f"{stem}_convergence.png", f"{stem}: convergence"))
+            paths.append(scatter(k, "nsr", folder / f"{stem}_scatter.png", f"{stem}: estimates across seeds"))
+            if is_boucwen:
+                paths.append(
+                    hysteresis(k, "nsr", folder / f"{stem}_hysteresis.png", f"{stem}: hysteresis loops")
+                )
+    return paths

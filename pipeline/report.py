@@ -1,0 +1,53 @@
+"""Tables and figures from an existing store, without recomputing any run.
+
+``python -m pipeline.report OUTPUT_FOLDER`` rebuilds ``tables/`` and ``figures/`` there.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from pipeline.plots import build_figures
+from pipeline.results import open_results
+from pipeline.tables import build_tables, write_table
+
+NOTES = {
+    "ranges": "DE settings of this study: see the store's config attrs (the ranges sweep uses de=paper,"
+    " F 0.9 / CR 0.5, unless de was set on the command line). Paper values in *_paper columns.",
+    "noise": "MSE noisy: eq. 8 against the noisy reference, normalised by its variance; floor ="
+    " 100 r^2/(1+r^2). Paper values (Table 4) in *_paper columns.",
+}
+
+
+def build_reports(output_dir: Path, *, print_tables: bool = False) -> dict[str, Path]:
+    """Write every table (Markdown, CSV) and figure (PNG) the store in ``output_dir`` supports."""
+    output_dir = Path(output_dir)
+    ds = open_results(output_dir)
+    written = {}
+    for name, table in build_tables(ds).items():
+        note = next((v for k, v in NOTES.items() if name.startswith(k)), "")
+        md = write_table(table, output_dir / "tables", name, note)
+        written[name] = output_dir / "tables" / f"{name}.md"
+        if print_tables:
+            print(md)
+    for path in build_figures(ds, output_dir / "figures"):
+        written[path.stem] = path
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("output_dir", type=Path, help="an output folder holding results.zarr")
+    parser.add_argument("--quiet", action="store_true", help="do not print the tables")
+    args = parser.parse_args(argv)
+    try:
+        written = build_reports(args.output_dir, print_tables=not args.quiet)
+    except FileNotFoundError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(written)} tables and figures under {args.output_dir.resolve()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,169 @@
+"""Statistics tables built from the results store alone (never recomputing a run).
+
+Each table is a ``pandas.DataFrame`` with the paper's published figures in ``*_paper`` columns
+beside ours, written as Markdown and CSV by :func:`write_table`.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from pipeline.noise import mse_floor
+from pipeline.results import final_summary
+
+PARAMS = ("m", "c", "alpha", "beta", "A")
+
+#: Kyprianou, Worden & Panet (2001) Table 4: best of 20 runs per output-noise level
+PAPER_TABLE4 = pd.DataFrame(
+    [
+        [0.1, 1.00, 19.99, 1.50, -1.47, 6685, 1.54e-4],
+        [1, 0.99, 19.96, 1.50, -1.61, 6682, 0.01],
+        [10, 0.99, 19.90, 1.50, -1.12, 6701, 0.98],
+        [20, 0.9993, 20.19, 1.54, -1.41, 6679, 3.88],
+        [40, 0.98, 20.00, 1.47, -2.07, 6583, 13.63],
+        [60, 0.99, 19.43, 1.54, -0.95, 6765, 26.03],
+        [80, 1.01, 20.01, 1.52, -2.03, 6790, 39.89],
+        [100, 0.98, 20.07, 1.52, -0.66, 6631, 49.57],
+    ],
+    columns=["nsr", *PARAMS, "mse"],
+).set_index("nsr")
+
+#: Tables 1-3: per stage, (lowest-MSE vector, mean, std) per parameter, and the stage's best MSE (%)
+PAPER_RANGES = {
+    1: {
+        "lmse": [0.9915, 20.28, 1.421, -1.433, 6636],
+        "mean": [1.0652, 20.666, 1.8135, -4.076, 6964],
+        "std": [0.1313, 2.0141, 0.6843, 3.5959, 847.2],
+        "best_mse": 0.0208,
+    },
+    2: {
+        "lmse": [1.0010, 19.95, 1.485, -1.366, 6690],
+        "mean": [1.0009, 19.9656, 1.4863, -1.4863, 6685],
+        "std": [0.0030, 0.0475, 0.0148, 0.1337, 20.151],
+        "best_mse": 0.0025,
+    },
+    3: {
+        "lmse": [1.0, 20.0, 1.5, -1.5, 6680],
+        "mean": [1.0003, 19.9824, 1.4937, -1.4965, 6681],
+        "std": [0.0016, 0.0310, 0.0094, 0.0856, 8.0826],
+        "best_mse": 1.332e-10,
+    },
+}
+
+
+def noise_tables(ds: xr.Dataset, study: str) -> dict[str, pd.DataFrame]:
+    """Table 4 (and its equation-noise counterpart) for one study, per noise kind.
+
+    Per NSR level: the lowest-cost run's parameters, its MSE against the noisy reference (the
+    fitted cost) and against the clean signal, the output-noise floor ``100 r^2/(1+r^2)``, the
+    parameter errors of that run in percent, and the spread (std, ddof=1) of the estimates across
+    seeds.
+    """
+    sub = ds.isel(run=(ds.study == study).values)
+    names = [str(p) for p in sub.param.values]
+    tables = {}
+    for kind in np.unique(sub.noise_kind.values):
+        k = sub.isel(run=(sub.noise_kind == kind).values)
+        fin = k
+        rows = []
+        for nsr in np.unique(k.nsr.values):
+            at = (k.nsr == nsr).values
+            best_i = int(np.argmin(fin.best_cost.values[at]))
+            run = np.flatnonzero(at)[best_i]
+            est = fin.best_params.values[run]
+            true = k.true_params.values[run]
+            spread = (
+                fin.best_params.values[at].std(axis=0, ddof=1)
+                if at.sum() > 1
+                else np.full(len(names), np.nan)
+            )
+            row = {"nsr": float(nsr), "runs": int(at.sum())}
+            row.update({p: v for p, v in zip(names, est, strict=True)})
+            row["mse_noisy"] = float(fin.best_cost.values[run])
+            row["mse_clean"] = float(k.mse_clean.values[run])
+            if kind == "output":
+                row["floor"] = mse_floor(float(nsr))
+                row["mse_over_floor"] = row["mse_noisy"] / row["floor"] if row["floor"] > 0 else np.nan
+            row.update(
+                {f"err_{p}_%": 100 * (e - t) / abs(t) for p, e, t in zip(names, est, true, strict=True)}
+            )
+            row.update({f"std_{p}": s for p, s in zip(names, spread, strict=True)})
+            if kind == "output" and float(nsr) in PAPER_TABLE4.index and names == list(PARAMS):
+                paper = PAPER_TABLE4.loc[float(nsr)]
+                row.update({f"{p}_paper": paper[p] for p in PARAMS})
+                row["mse_paper"] = paper["mse"]
+            rows.append(row)
+        tables[f"{study}_{kind}"] = pd.DataFrame(rows).set_index("nsr")
+    return tables
+
+
+def ranges_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
+    """Tables 1-3 in one frame: per stage and parameter the reference, the lowest-MSE vector, the
+    mean and std over the stage's runs (ddof=1), the stage's search box, the reduced range
+    ``mean +- std`` it implies (eq. 13) and whether the reference lies inside it, the stage's best
+    MSE, and the paper's figures."""
+    sub = ds.isel(run=(ds.study == study).values)
+    names = [str(p) for p in sub.param.values]
+    rows = []
+    for stage in np.unique(sub.stage.values):
+        s = sub.isel(run=(sub.stage == stage).values)
+        fin = s
+        best_i = int(np.argmin(fin.best_cost.values))
+        est = fin.best_params.values
+        mean, std = est.mean(axis=0), est.std(axis=0, ddof=1)
+        paper = PAPER_RANGES.get(int(stage)) if names == list(PARAMS) else None
+        for j, p in enumerate(names):
+            ref = float(s.true_params.values[0, j])
+            row = {
+                "stage": int(stage),
+                "param": p,
+                "reference": ref,
+                "lmse": est[best_i, j],
+                "mean": mean[j],
+                "std": std[j],
+                "search_lower": float(s.lower.values[0, j]),
+                "search_upper": float(s.upper.values[0, j]),
+                "reduced_lower": mean[j] - std[j],
+                "reduced_upper": mean[j] + std[j],
+                "reference_inside": bool(mean[j] - std[j] <= ref <= mean[j] + std[j]),
+                "best_mse": float(fin.best_cost.values[best_i]),
+                "runs": int(s.sizes["run"]),
+            }
+            if paper is not None:
+                row.update(
+                    {
+                        "lmse_paper": paper["lmse"][j],
+                        "mean_paper": paper["mean"][j],
+                        "std_paper": paper["std"][j],
+                        "best_mse_paper": paper["best_mse"],
+                    }
+                )
+            rows.append(row)
+    return pd.DataFrame(rows).set_index(["stage", "param"])
+
+
+def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
+    """Every table the stored studies support, by name."""
+    ds = final_summary(ds)
+    tables: dict[str, pd.DataFrame] = {}
+    for study in np.unique(ds.study.values):
+        sub_stage = ds.stage.values[(ds.study == study).values]
+        if study == "identify":
+            continue
+        if sub_stage.max() > 1 or study.startswith("ranges"):
+            tables[f"{study}_tables_1_3"] = ranges_table(ds, study)
+        else:
+            tables.update(noise_tables(ds, study))
+    return tables
+
+
+def write_table(table: pd.DataFrame, folder: Path, name: str, note: str = "") -> str:
+    """Write ``name.csv`` and ``name.md`` into ``folder``; return the Markdown."""
+    folder.mkdir(parents=True, exist_ok=True)
+    table.to_csv(folder / f"{name}.csv")
+    md = f"### {name}\n\n{note}\n\n" if note else f"### {name}\n\n"
+    md += table.to_markdown(floatfmt=".4g") + "\n"
+    (folder / f"{name}.md").write_text(md)
+    return md
