@@ -170,17 +170,20 @@ class ResultsStore:
                 zip(names, await asyncio.gather(*(group.getitem(n) for n in names)), strict=True)
             )
         arrays = self._arrays
-        names = [n for n in arrays if n != "status"]
-        writes = []
-        for index, run in runs:
-            for name in names:
-                dtype = RUN_COORDS.get(name, "float64")
-                writes.append(arrays[name].setitem(index, np.asarray(run[name].values[0]).astype(dtype)))
-        await asyncio.gather(*writes)
-        status = arrays["status"]
+        per_run = [n for n in arrays if arrays[n].ndim > 1]
+        # 1-D run variables share chunks between runs: their writes go one after another, so no
+        # two read-modify-writes of one chunk ever overlap
+        shared = [n for n in arrays if arrays[n].ndim == 1 and n != "status"]
+
+        def values(name: str, run: xr.Dataset) -> np.ndarray:
+            return np.asarray(run[name].values[0]).astype(RUN_COORDS.get(name, "float64"))
+
+        async def in_turn(name: str) -> None:
+            for i, run in runs:
+                await arrays[name].setitem(i, values(name, run))
+
         await asyncio.gather(
-            *(
-                status.setitem(index, np.asarray(run["status"].values[0]).astype(RUN_COORDS["status"]))
-                for index, run in runs
-            )
+            *(arrays[n].setitem(i, values(n, run)) for i, run in runs for n in per_run),
+            *(in_turn(n) for n in shared),
         )
+        await in_turn("status")

@@ -97,7 +97,7 @@ def reduced_range(best: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: 
 
 def _stage_bounds(store_path: Path, app: AppConfig, stage: Stage) -> tuple[np.ndarray, np.ndarray]:
     ds = open_results(store_path)
-    prev = ds.where((ds.study == stage.study.name) & (ds.stage == stage.number - 1), drop=True)
+    prev = ds.isel(run=((ds.study == stage.study.name) & (ds.stage == stage.number - 1)).values)
     expected = len(stage.specs)
     if prev.sizes["run"] != expected:
         raise RuntimeError(
