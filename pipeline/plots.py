@@ -98,8 +98,14 @@ def hysteresis(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
     dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
     best, cost = _final_best(ds)
     groups = np.unique(ds[group].values)
-    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3), squeeze=False)
-    for ax, g in zip(axes[0], groups, strict=True):
+    ncols = min(4, len(groups))
+    nrows = int(np.ceil(len(groups) / ncols))
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(3.4 * ncols, 3 * nrows), squeeze=False, sharex=True, sharey=True
+    )
+    for ax in axes.ravel()[len(groups) :]:
+        ax.axis("off")
+    for ax, g in zip(axes.ravel(), groups, strict=False):
         at = np.flatnonzero((ds[group] == g).values)
         i = at[np.argmin(cost[at])]
         u = _record(ds, "input", i, round(LOOP_WINDOW_S / dt))
@@ -108,10 +114,14 @@ def hysteresis(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
         ax.plot(ref_states[:, 0], ref_states[:, 2], "k-", lw=0.6, label="reference")
         ax.plot(fit_states[:, 0], fit_states[:, 2], "r--", lw=0.6, label="identified")
         ax.set_title(f"{group} {g:g}", fontsize=9)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 2))
+    for ax in axes[-1]:
         ax.set_xlabel("x (m)")
-    axes[0, 0].set_ylabel("z (N)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("z (N)")
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(title)
+    fig.tight_layout()
     return _save(fig, path)
 
 

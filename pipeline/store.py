@@ -139,7 +139,11 @@ class ResultsStore:
         tmp = path.with_name(path.name + ".partial")
         if tmp.exists():
             shutil.rmtree(tmp)  # a template whose writing was interrupted holds no results
-        template.to_zarr(tmp, mode="w-", compute=False, zarr_format=ZARR_FORMAT, consolidated=False)
+        # every run variable, coordinates included, one chunk per run: no write touches another run's chunk
+        encoding = {name: {"chunks": (1,)} for name in RUN_COORDS}
+        template.to_zarr(
+            tmp, mode="w-", compute=False, zarr_format=ZARR_FORMAT, consolidated=False, encoding=encoding
+        )
         os.replace(tmp, path)  # the store appears only once its template is complete
         return cls(path)
 
@@ -170,20 +174,11 @@ class ResultsStore:
                 zip(names, await asyncio.gather(*(group.getitem(n) for n in names)), strict=True)
             )
         arrays = self._arrays
-        per_run = [n for n in arrays if arrays[n].ndim > 1]
-        # 1-D run variables share chunks between runs: their writes go one after another, so no
-        # two read-modify-writes of one chunk ever overlap
-        shared = [n for n in arrays if arrays[n].ndim == 1 and n != "status"]
 
         def values(name: str, run: xr.Dataset) -> np.ndarray:
             return np.asarray(run[name].values[0]).astype(RUN_COORDS.get(name, "float64"))
 
-        async def in_turn(name: str) -> None:
-            for i, run in runs:
-                await arrays[name].setitem(i, values(name, run))
-
         await asyncio.gather(
-            *(arrays[n].setitem(i, values(n, run)) for i, run in runs for n in per_run),
-            *(in_turn(n) for n in shared),
+            *(arrays[n].setitem(i, values(n, run)) for i, run in runs for n in arrays if n != "status")
         )
-        await in_turn("status")
+        await asyncio.gather(*(arrays["status"].setitem(i, values("status", run)) for i, run in runs))
