@@ -4,9 +4,11 @@ from pipeline.models.base import Model
 
 
 def _registry() -> dict[str, Model]:
-    from pipeline.models import boucwen, linear, valve
+    from pipeline.models import boucwen, boucwen_general, linear, valve
 
-    return {m.name: m for m in (boucwen.MODEL, linear.MODEL, valve.LINEAR, valve.BOUCWEN)}
+    return {
+        m.name: m for m in (boucwen.MODEL, linear.MODEL, valve.LINEAR, valve.BOUCWEN, boucwen_general.MODEL)
+    }
 
 
 def model_names() -> list[str]:

@@ -1,0 +1,113 @@
+"""Loaders of the shared real data sets: shapes, rates, finiteness and figures quoted in their READMEs."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import data, loaders
+
+REPO = Path(loaders.__file__).resolve().parents[1]
+
+
+def folder(name):
+    root = loaders.shared_data_root()
+    if not (root / name).is_dir():
+        pytest.skip(f"shared data not found at {root}; set PIPELINE_SHARED_DATA")
+    return root / name
+
+
+@pytest.fixture(scope="module")
+def silverbox():
+    return loaders.silverbox(folder("silverbox"))
+
+
+def test_shared_data_root(monkeypatch, tmp_path):
+    monkeypatch.delenv(loaders.ENV_VAR, raising=False)
+    assert loaders.shared_data_root() == REPO.parent / "shared" / "data"
+    monkeypatch.setenv(loaders.ENV_VAR, "")
+    assert loaders.shared_data_root() == REPO.parent / "shared" / "data"
+    monkeypatch.setenv(loaders.ENV_VAR, str(tmp_path))
+    assert loaders.shared_data_root() == tmp_path
+    with pytest.raises(FileNotFoundError, match=f"data set folder not found: .*set {loaders.ENV_VAR}"):
+        loaders.boucwen_benchmark()
+
+
+def test_silverbox_experiments(silverbox):
+    ds = silverbox
+    assert ds.attrs["fs"] == 1e7 / 2**14  # 10 MHz / 2^14 = 610.3515625 Hz
+    assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("force", "displacement")
+    lengths = {lab: int(n) for lab, n in zip(ds["experiment"].values, ds["n_samples"].values, strict=True)}
+    assert lengths == {
+        "multisine": 105712 - 40650,
+        "multisine_test": 127400 - 105712,
+        "arrow_full": 40575 - 100,
+        "arrow_no_extrapolation": 32000,
+        "schroeder": 1024,
+    }
+    arrays = {lab: (u, y) for lab, u, y in data.experiment_arrays(ds)}
+    for u, y in arrays.values():
+        assert np.isfinite(u).all() and np.isfinite(y).all()
+    # the no-extrapolation arrow is the start of the full one and stays in the estimation input range
+    u_arrow, _ = arrays["arrow_no_extrapolation"]
+    assert np.array_equal(u_arrow, arrays["arrow_full"][0][:32000])
+    assert np.abs(u_arrow).max() <= np.abs(arrays["multisine"][0]).max()
+    assert np.abs(arrays["arrow_full"][0]).max() > 1.4 * np.abs(arrays["multisine"][0]).max()
+    # offsets removed as the official README does; about 6 mV on the input (its zero sections)
+    assert 0.005 < ds.attrs["input_offset"] < 0.007
+    # Schroeder multisine: "only the odd frequency bins are excited", f0 = fs / 1024
+    power = np.abs(np.fft.rfft(arrays["schroeder"][0])) ** 2
+    assert power[1::2].sum() > 100 * power[2::2].sum()
+
+
+def test_boucwen_benchmark():
+    ds = loaders.boucwen_benchmark(folder("boucwen_benchmark"))
+    assert ds.attrs["fs"] == 750.0
+    assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("force", "displacement")
+    (_, u_ms, y_ms), (_, u_sw, y_sw) = data.experiment_arrays(ds, ["multisine", "sinesweep"])
+    assert u_ms.shape == y_ms.shape == (8192,) and u_sw.shape == y_sw.shape == (153000,)
+    assert all(np.isfinite(a).all() for a in (u_ms, y_ms, u_sw, y_sw))
+    rms = lambda a: np.sqrt(np.mean(a**2))  # noqa: E731
+    assert rms(y_ms) == pytest.approx(6.67e-4, rel=1e-3)  # README: output RMS 6.67e-4 m
+    assert rms(u_ms) == pytest.approx(49.9998, abs=1e-4)  # README: measured input RMS 49.9998 N
+    assert np.abs(u_sw).max() == pytest.approx(40.0, rel=1e-3)  # README: sweep amplitude 40 N
+
+
+def test_mr_damper_keio():
+    ds = loaders.mr_damper_keio(folder("mr_damper_keio"))
+    assert ds.attrs["fs"] == 200.0  # Ts = 0.005 s
+    assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("velocity", "force")
+    (_, v_est, f_est), (_, v_val, f_val) = data.experiment_arrays(ds)
+    assert v_est.shape == f_est.shape == (2000,) and v_val.shape == f_val.shape == (1499,)
+    v, f = np.r_[v_est, v_val], np.r_[f_est, f_val]
+    assert np.isfinite(v).all() and np.isfinite(f).all()
+    # README: V within about +-15.5 cm/s, F about +-86 N, validation F std 55.5 N, correlation -0.81
+    assert np.abs(v).max() == pytest.approx(15.5, abs=0.1)
+    assert np.abs(f).max() == pytest.approx(86.0, abs=0.5)
+    assert np.std(f_val) == pytest.approx(55.5, abs=0.05)
+    assert np.corrcoef(v, f)[0, 1] == pytest.approx(-0.81, abs=0.005)
+    assert list(ds["start_index"].values) == [0, 2000]
+
+
+def test_command_line_writes_a_loadable_dataset(tmp_path):
+    source = folder("mr_damper_keio")
+    assert loaders.main(["mr_damper_keio", str(tmp_path / "mr.zarr"), "--root", str(source)]) == 0
+    back = data.load(tmp_path / "mr.zarr")
+    assert back.identical(loaders.mr_damper_keio(source))
+    assert loaders.main(["mr_damper_keio", str(tmp_path / "mr.txt")]) == 2
+    # the real entry point, through the environment setting
+    env = {**os.environ, loaders.ENV_VAR: str(source.parent)}
+    out = tmp_path / "mr.csv"
+    done = subprocess.run(
+        [sys.executable, "-m", "pipeline.loaders", "mr_damper_keio", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    assert "wrote mr_damper_keio" in done.stdout and "data.input_kind=velocity" in done.stdout
+    csv = data.load(out, input_kind="velocity", output_kind="force")
+    assert list(csv["n_samples"].values) == [2000, 1499]
