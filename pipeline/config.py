@@ -18,7 +18,9 @@ from pipeline.objective import check_bounds
 
 CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
 NOISE_KINDS = ("output", "force_disturbance", "input_noise")
-STUDY_KINDS = ("noise", "ranges")
+STUDY_KINDS = ("noise", "ranges", "fits")
+DATA_KINDS = ("simulated", "file", "valve_surrogate")
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 
 class ConfigError(ValueError):
@@ -79,7 +81,9 @@ class ClusterConfig:
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """One study of a sweep: ``noise`` (levels x noise kinds x seeds) or ``ranges`` (stages)."""
+    """One study of a sweep: ``noise`` (levels x noise kinds x seeds), ``ranges`` (stages of eq. 13
+    range reduction) or ``fits`` (fits of a measured dataset, each over seeds; ``model`` overrides the
+    sweep's model for this study)."""
 
     name: str
     kind: str
@@ -88,6 +92,20 @@ class StudyConfig:
     noise_kinds: tuple[str, ...] = ("output",)
     levels: tuple[float, ...] = (0.0,)
     stages: int = 1
+    model: "ModelConfig | None" = None
+    fits: tuple["FitConfig", ...] = ()
+    leave_one_out: bool = False
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """One fit of a ``fits`` study: DE on the experiments ``on`` (``("all",)`` for every one), and
+    optionally started from the final population of the fit named ``init`` with the same seed (the
+    two-step method of section 8)."""
+
+    name: str
+    on: tuple[str, ...] = ("all",)
+    init: str | None = None
 
 
 @dataclass(frozen=True)
@@ -162,8 +180,8 @@ def _data_config(node: DictConfig) -> DataConfig:
         defaults = DataConfig()
         values = {k: (defaults.__dict__[k] if v is None else v) for k, v in values.items()}
     data = DataConfig(**values)
-    if data.kind not in ("simulated", "file"):
-        raise ConfigError(f"data.kind={data.kind!r} is not one of 'simulated', 'file'")
+    if data.kind not in DATA_KINDS:
+        raise ConfigError(f"data.kind={data.kind!r} is not one of {', '.join(DATA_KINDS)}")
     if data.kind == "file" and not Path(str(data.path)).exists():
         raise ConfigError(f"data.path={data.path!r} does not exist")
     if data.kind == "simulated":
@@ -226,8 +244,51 @@ def _study_configs(
             raise ConfigError(
                 f"sweep {name!r}: the range reduction (eq. 13) needs at least 2 runs; got {seeds}"
             )
-        out.append(StudyConfig(str(name), kind, int(seeds), de, noise_kinds, levels, stages))
+        model = _model_config(_model_node(s.model)) if s.get("model") else None
+        fits = _fit_configs(name, s.get("fits") or [])
+        if kind == "fits" and not fits and not s.get("leave_one_out"):
+            raise ConfigError(f"sweep.studies.{name} defines no fits")
+        out.append(
+            StudyConfig(
+                str(name),
+                kind,
+                int(seeds),
+                de,
+                noise_kinds,
+                levels,
+                stages,
+                model,
+                fits,
+                bool(s.get("leave_one_out", False)),
+            )
+        )
     return tuple(out)
+
+
+def _model_node(name: str) -> DictConfig:
+    """A study's own model: ``conf/model/NAME.yaml``, as ``model=NAME`` would compose it."""
+    path = CONF_DIR / "model" / f"{name}.yaml"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml")))
+        raise ConfigError(f"model {name!r} has no config conf/model/{name}.yaml; known: {known}")
+    return OmegaConf.load(path)
+
+
+def _fit_configs(study: str, nodes) -> tuple[FitConfig, ...]:
+    fits = []
+    for node in nodes:
+        on = node.get("on", ["all"])
+        on = (on,) if isinstance(on, str) else tuple(on)
+        fits.append(FitConfig(str(node["name"]), tuple(str(e) for e in on), node.get("init")))
+    names = [f.name for f in fits]
+    for f in fits:
+        if names.count(f.name) > 1:
+            raise ConfigError(f"sweep.studies.{study}: two fits are named {f.name!r}")
+        if f.init is not None and f.init not in names:
+            raise ConfigError(
+                f"sweep.studies.{study}.fits.{f.name}.init={f.init!r} names no fit of the study"
+            )
+    return tuple(fits)
 
 
 def from_hydra(

@@ -32,7 +32,16 @@ def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
 
 
 #: per-run variables small enough to hold in memory for tables and figures
-SUMMARY_VARIABLES = ("best_cost", "best_params", "mse_clean", "true_params", "lower", "upper")
+SUMMARY_VARIABLES = (
+    "best_cost",
+    "best_params",
+    "mse_clean",
+    "true_params",
+    "lower",
+    "upper",
+    "mse",
+    "fit_percent",
+)
 
 
 def final_summary(ds: xr.Dataset) -> xr.Dataset:

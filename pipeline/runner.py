@@ -15,6 +15,7 @@ import xarray as xr
 from pipeline.config import DataConfig, DEConfig
 from pipeline.de import differential_evolution
 from pipeline.models import get_model
+from pipeline.models.base import mse
 from pipeline.noise import scaled_noise
 from pipeline.objective import penalty, summed_cost
 from pipeline.schema import STATUS_DONE
@@ -50,7 +51,13 @@ class RunSpec:
     stage: int = 1
     experiment: str = "simulated"
     root_seed: int = 0
-    meta: dict = field(default_factory=dict, compare=False)
+    #: a measured dataset: every experiment as (label, input, output); None for simulated records
+    records: tuple[tuple[str, np.ndarray, np.ndarray], ...] | None = field(default=None, compare=False)
+    #: the experiments a data run is fitted on
+    fit_on: tuple[str, ...] = ()
+    #: a starting population (S, P) over all of the model's parameters, and the run it came from
+    init: np.ndarray | None = field(default=None, compare=False)
+    init_from: str = ""
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -80,6 +87,14 @@ def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     raise ValueError(f"unknown noise kind {spec.noise_kind!r}")
 
 
+def fit_percent(y: np.ndarray, pred: np.ndarray) -> float:
+    """The fit 100 (1 - NRMSE) in percent, NRMSE = ||y - pred|| / ||y - mean(y)||; -inf when the
+    prediction is not finite."""
+    if not np.all(np.isfinite(pred)):
+        return -np.inf
+    return float(100.0 * (1.0 - np.linalg.norm(y - pred) / np.linalg.norm(y - np.mean(y))))
+
+
 def de_rng(spec: RunSpec) -> np.random.Generator:
     return np.random.default_rng([spec.root_seed, _DE_TAG, key_entropy(spec.key)])
 
@@ -97,12 +112,23 @@ def run_one(spec: RunSpec) -> xr.Dataset:
     """
     start = time.perf_counter()
     model = get_model(spec.model)
-    u, ref, clean = simulated_record(spec)
     free = np.array(spec.free)
     full_true = np.array(spec.true_params)
     lower, upper = np.array(spec.lower), np.array(spec.upper)
+    if spec.records is None:
+        u, ref, clean = simulated_record(spec)
+        fit_inputs, fit_refs = [u], [ref]
+    else:
+        chosen = [r for r in spec.records if r[0] in spec.fit_on]
+        fit_inputs, fit_refs = [r[1] for r in chosen], [r[2] for r in chosen]
     cost = summed_cost(
-        model, [u], [ref], spec.data.dt, substeps=spec.data.substeps, full_params=full_true, free=free
+        model,
+        fit_inputs,
+        fit_refs,
+        spec.data.dt,
+        substeps=spec.data.substeps,
+        full_params=full_true,
+        free=free,
     )
     res = differential_evolution(
         cost,
@@ -115,6 +141,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         strategy=spec.de.strategy,
         penalty=spec.de.penalty,
         rng=de_rng(spec),
+        init=None if spec.init is None else np.asarray(spec.init)[:, free],
     )
 
     def full(x: np.ndarray) -> np.ndarray:
@@ -123,7 +150,31 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         return out
 
     best = full(res.best)
-    mse_clean = float(model.cost(best, u, clean, spec.data.dt, substeps=spec.data.substeps))
+    if spec.records is None:
+        records = {
+            "input": (("run", "time"), u[None]),
+            "reference": (("run", "time"), ref[None]),
+            "clean": (("run", "time"), clean[None]),
+            "mse_clean": (
+                ("run",),
+                np.array([float(model.cost(best, u, clean, spec.data.dt, substeps=spec.data.substeps))]),
+            ),
+        }
+    else:
+        # the best vector on every experiment: the cross-MSE matrix needs no further simulation
+        preds = [model.simulate(best, r[1], spec.data.dt, substeps=spec.data.substeps) for r in spec.records]
+        records = {
+            "mse": (
+                ("run", "experiment"),
+                np.array([[float(mse(r[2], p)) for r, p in zip(spec.records, preds, strict=True)]]),
+            ),
+            "fit_percent": (
+                ("run", "experiment"),
+                np.array([[fit_percent(r[2], p) for r, p in zip(spec.records, preds, strict=True)]]),
+            ),
+        }
+    # a measured system has no known truth: its fixed parameters take their configured values
+    stored_truth = full_true if spec.records is None else np.full_like(full_true, np.nan)
     wall = time.perf_counter() - start
     h = res.history
     one = lambda x: np.asarray(x)[None]  # noqa: E731 - adds the run axis
@@ -134,7 +185,9 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         "nsr": ("run", [float(spec.nsr)]),
         "stage": ("run", [int(spec.stage)]),
         "seed": ("run", [int(spec.seed)]),
-        "experiment": ("run", [spec.experiment]),
+        ("experiment" if spec.records is None else "fitted_on"): ("run", [spec.experiment]),
+        "model": ("run", [spec.model]),
+        "init_from": ("run", [spec.init_from]),
         "wall_time": ("run", [wall]),
         "n_evals": ("run", [int(res.n_evals)]),
         "status": ("run", [STATUS_DONE]),
@@ -149,16 +202,9 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             "final_costs": (("run", "member"), one(res.costs)),
             "lower": (("run", "param"), one(lower)),
             "upper": (("run", "param"), one(upper)),
-            "true_params": (("run", "param"), one(full_true)),
-            "input": (("run", "time"), one(u)),
-            "reference": (("run", "time"), one(ref)),
-            "clean": (("run", "time"), one(clean)),
-            "mse_clean": (("run",), one(mse_clean)),
+            "true_params": (("run", "param"), one(stored_truth)),
+            **records,
         },
-        coords={
-            **run_coords,
-            "param": ("param", list(spec.param_names)),
-            "time": ("time", np.arange(u.size) * spec.data.dt),
-        },
+        coords={**run_coords, "param": ("param", list(spec.param_names))},
         attrs={"penalty_at_best": float(penalty(res.best, lower[free], upper[free]))},
     )

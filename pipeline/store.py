@@ -24,43 +24,58 @@ import xarray as xr
 import zarr.api.asynchronous as zarr_async
 from zarr.core.sync import sync
 
-from pipeline.schema import RUN_COORDS, STATUS_DONE, STATUS_PENDING, VARIABLES, fill_value
+from pipeline.schema import ALWAYS_RUN_COORDS, RUN_COORDS, STATUS_DONE, STATUS_PENDING, fill_value
 
 STORE_FORMAT = "pipeline-results/1"
 ZARR_FORMAT = 2
 
 
 #: run coordinates fixed when the template is written; a run's write leaves them alone
-_TEMPLATE_COORDS = ("run_key", "study", "noise_kind", "nsr", "stage", "seed", "experiment")
+_TEMPLATE_COORDS = (
+    "run_key",
+    "study",
+    "noise_kind",
+    "nsr",
+    "stage",
+    "seed",
+    "experiment",
+    "fitted_on",
+    "model",
+    "init_from",
+)
 
 
 class StoreError(RuntimeError):
     """The path holds something that is not this sweep's store; nothing was written to it."""
 
 
-def signature(run_keys: Sequence[str], sizes: dict[str, int], param_names: Sequence[str]) -> str:
-    """What makes a store the same sweep: its run keys, array sizes and parameter names."""
-    text = json.dumps([list(run_keys), sorted(sizes.items()), list(param_names)])
+def signature(run_keys: Sequence[str], sizes: dict[str, int], axes: dict[str, Sequence]) -> str:
+    """What makes a store the same sweep: its run keys, array sizes and axis labels."""
+    text = json.dumps(
+        [list(run_keys), sorted(sizes.items()), {k: [str(v) for v in axes[k]] for k in sorted(axes)}]
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _template(
     coords: dict[str, Sequence],
-    time: np.ndarray,
-    sizes: dict[str, int],
-    param_names: Sequence[str],
+    variables: dict[str, tuple[str, ...]],
+    axes: dict[str, np.ndarray],
+    extra: xr.Dataset | None,
     attrs: dict[str, Any],
 ) -> xr.Dataset:
     n_runs = len(coords["run_key"])
-    shape = {"run": n_runs, **sizes, "time": len(time), "param": len(param_names)}
+    shape = {"run": n_runs, **{dim: len(values) for dim, values in axes.items()}}
     data_vars = {}
-    for name, dims in VARIABLES.items():
+    for name, dims in variables.items():
         dims_shape = tuple(shape[d] for d in dims)
         chunks = (1, *dims_shape[1:])
         # dask-backed so that compute=False writes metadata only: no chunk is written for a pending run
         data_vars[name] = (dims, da.full(dims_shape, np.nan, chunks=chunks))
     run_coords = {}
     for name, dtype in RUN_COORDS.items():
+        if name not in coords and name not in ALWAYS_RUN_COORDS:
+            continue
         if name in coords:
             values = np.asarray(coords[name]).astype(dtype)
         elif name == "status":
@@ -68,16 +83,12 @@ def _template(
         else:
             values = np.full(n_runs, fill_value(dtype), dtype=dtype)
         run_coords[name] = ("run", values)
-    return xr.Dataset(
+    ds = xr.Dataset(
         data_vars,
-        coords={
-            **run_coords,
-            "param": ("param", np.asarray(param_names, dtype="<U32")),
-            "generation": ("generation", np.arange(shape["generation"])),
-            "time": ("time", np.asarray(time, dtype=float)),
-        },
+        coords={**run_coords, **{dim: (dim, np.asarray(v)) for dim, v in axes.items()}},
         attrs=attrs,
     )
+    return ds if extra is None else ds.merge(extra, combine_attrs="drop_conflicts")
 
 
 class ResultsStore:
@@ -86,16 +97,17 @@ class ResultsStore:
     def __init__(self, path: Path):
         self.path = Path(path)
         self._arrays = None
+        self._params: list[str] | None = None
 
     @classmethod
     def open_or_create(
         cls,
         path: Path,
         coords: dict[str, Sequence],
-        time: np.ndarray,
-        sizes: dict[str, int],
-        param_names: Sequence[str],
+        variables: dict[str, tuple[str, ...]],
+        axes: dict[str, np.ndarray],
         attrs: dict[str, Any],
+        extra: xr.Dataset | None = None,
     ) -> "ResultsStore":
         """Create the template, or reopen a store this same sweep made (to resume it).
 
@@ -103,10 +115,10 @@ class ResultsStore:
         ----------
         path : where the store lives.
         coords : run coordinates, each a sequence over runs; ``run_key`` is required.
-        time : (N,) sample times in seconds.
-        sizes : ``{"generation": G + 1, "member": S}``.
-        param_names : the ``param`` coordinate.
+        variables : per-run data variables and their dims (from :mod:`pipeline.schema`).
+        axes : the values of every other dim: ``generation``, ``member``, ``param``, ``time``, ...
         attrs : stored as dataset attributes (the resolved config, versions, commit).
+        extra : store-level variables written with the template (a measured dataset).
 
         Raises
         ------
@@ -114,7 +126,12 @@ class ResultsStore:
             if ``path`` exists but is not a store of this sweep; it is left untouched.
         """
         path = Path(path)
-        sig = signature(coords["run_key"], {**sizes, "time": len(time)}, param_names)
+        axes = {dim: np.asarray(v) for dim, v in axes.items()}
+        sig = signature(
+            coords["run_key"],
+            {d: len(v) for d, v in axes.items()},
+            {d: v for d, v in axes.items() if d in ("param", "experiment")},
+        )
         if path.exists():
             try:
                 existing = xr.open_zarr(path, consolidated=False)
@@ -135,12 +152,12 @@ class ResultsStore:
                 )
             return cls(path)
         attrs = {**attrs, "store_format": STORE_FORMAT, "signature": sig}
-        template = _template(coords, time, sizes, param_names, attrs)
+        template = _template(coords, variables, axes, extra, attrs)
         tmp = path.with_name(path.name + ".partial")
         if tmp.exists():
             shutil.rmtree(tmp)  # a template whose writing was interrupted holds no results
         # every run variable, coordinates included, one chunk per run: no write touches another run's chunk
-        encoding = {name: {"chunks": (1,)} for name in RUN_COORDS}
+        encoding = {name: {"chunks": (1,)} for name in RUN_COORDS if name in template.variables}
         template.to_zarr(
             tmp, mode="w-", compute=False, zarr_format=ZARR_FORMAT, consolidated=False, encoding=encoding
         )
@@ -169,16 +186,29 @@ class ResultsStore:
     async def _write_async(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
         if self._arrays is None:  # metadata never changes after the template: open the arrays once
             group = await zarr_async.open_group(self.path, mode="r+", zarr_format=ZARR_FORMAT)
-            names = [*VARIABLES, *(n for n in RUN_COORDS if n not in _TEMPLATE_COORDS)]
-            self._arrays = dict(
-                zip(names, await asyncio.gather(*(group.getitem(n) for n in names)), strict=True)
-            )
+            names = [n async for n in group.array_keys() if n not in _TEMPLATE_COORDS]
+            arrays = await asyncio.gather(*(group.getitem(n) for n in names))
+            self._arrays = {n: a for n, a in zip(names, arrays, strict=True) if a.ndim and _is_run_array(a)}
+            self._params = [str(p) for p in (await (await group.getitem("param")).getitem(slice(None)))]
         arrays = self._arrays
 
         def values(name: str, run: xr.Dataset) -> np.ndarray:
             return np.asarray(run[name].values[0]).astype(RUN_COORDS.get(name, "float64"))
 
+        # a model with fewer parameters than the store's union leaves NaN in the others
+        runs = [(i, run.reindex(param=self._params) if "param" in run.dims else run) for i, run in runs]
         await asyncio.gather(
-            *(arrays[n].setitem(i, values(n, run)) for i, run in runs for n in arrays if n != "status")
+            *(
+                arrays[n].setitem(i, values(n, run))
+                for i, run in runs
+                for n in arrays
+                if n != "status" and n in run
+            )
         )
         await asyncio.gather(*(arrays["status"].setitem(i, values("status", run)) for i, run in runs))
+
+
+def _is_run_array(array) -> bool:
+    """Whether an array lies along ``run`` (zarr v2 keeps xarray's dim names in its attributes)."""
+    dims = array.attrs.get("_ARRAY_DIMENSIONS", [])
+    return bool(dims) and dims[0] == "run"

@@ -15,13 +15,16 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
 from tqdm import tqdm
 
 from pipeline.cluster import executor
-from pipeline.config import AppConfig, StudyConfig
+from pipeline.config import AppConfig, ConfigError, FitConfig, StudyConfig
+from pipeline.data import experiment_arrays
+from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
-from pipeline.schema import STATUS_DONE
+from pipeline.schema import DATA_VARIABLES, SIMULATED_VARIABLES, STATUS_DONE, VARIABLES
 from pipeline.store import ResultsStore
 
 log = logging.getLogger(__name__)
@@ -47,7 +50,7 @@ def run_key(study: str, noise_kind: str, nsr: float, stage: int, seed: int) -> s
 def _study_stage(
     app: AppConfig, study: StudyConfig, number: int, bounds: tuple[np.ndarray, np.ndarray] | None = None
 ) -> Stage:
-    m = app.model
+    m = study.model or app.model
     lower, upper = bounds if bounds is not None else (m.lower, m.upper)
     base = RunSpec(
         key="",
@@ -72,17 +75,119 @@ def _study_stage(
     return Stage(study, number, tuple(specs))
 
 
-def plan(app: AppConfig) -> list[Stage]:
-    """Every stage of the sweep, in order; later ranges stages carry placeholder bounds."""
+def plan(app: AppConfig, dataset: xr.Dataset | None = None) -> list[Stage]:
+    """Every stage of the sweep, in order; later ranges stages carry placeholder bounds, and fits
+    started from another fit's population carry no population yet."""
     if app.sweep is None:
         single = StudyConfig("identify", "noise", 1, app.de, ("output",), (0.0,), 1)
         stage = _study_stage(app, single, 1)
         return [Stage(single, 1, (replace(stage.specs[0], seed=app.seed, key="identify/reference"),))]
     stages = []
     for study in app.sweep.studies:
+        if study.kind == "fits":
+            stages.extend(_fit_stages(app, study, dataset))
+            continue
         for number in range(1, study.stages + 1):
             stages.append(_study_stage(app, study, number))
     return stages
+
+
+def _fit_list(study: StudyConfig, labels: list[str]) -> list[FitConfig]:
+    """The study's fits, "all" resolved, plus the leave-one-experiment-out fits when asked for."""
+    fits = [replace(f, on=tuple(labels) if f.on == ("all",) else f.on) for f in study.fits]
+    if study.leave_one_out:
+        if len(labels) < 2:
+            raise ValueError("leave-one-experiment-out needs at least two experiments")
+        if not fits:
+            fits.append(FitConfig("all", tuple(labels)))
+        fits += [FitConfig(f"without_{e}", tuple(x for x in labels if x != e)) for e in labels]
+    for f in fits:
+        unknown = [e for e in f.on if e not in labels]
+        if unknown:
+            raise ValueError(
+                f"fit {f.name!r} of study {study.name!r} names experiments {unknown} that the "
+                f"dataset lacks; it has {labels}"
+            )
+    return fits
+
+
+def fit_key(study: str, fit: str, seed: int) -> str:
+    return f"{study}/{fit}/seed={seed:04d}"
+
+
+def _fit_stages(app: AppConfig, study: StudyConfig, dataset: xr.Dataset | None) -> list[Stage]:
+    """Fits of a measured dataset; a fit started from another fit's final population runs one
+    stage after it."""
+    if dataset is None:
+        raise ValueError(f"study {study.name!r} fits a dataset: give data.path=FILE")
+    records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
+    labels = [r[0] for r in records]
+    fits = _fit_list(study, labels)
+    by_name = {f.name: f for f in fits}
+    depth: dict[str, int] = {}
+
+    def stage_of(f: FitConfig, seen: tuple[str, ...] = ()) -> int:
+        if f.name in seen:
+            raise ValueError(f"fits of study {study.name!r} start from each other in a cycle: {seen}")
+        if f.name not in depth:
+            depth[f.name] = 1 if f.init is None else 1 + stage_of(by_name[f.init], (*seen, f.name))
+        return depth[f.name]
+
+    m = study.model or app.model
+    data = replace(app.data, fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
+    base = RunSpec(
+        key="",
+        study=study.name,
+        model=m.name,
+        param_names=m.param_names,
+        true_params=m.reference,
+        lower=m.lower,
+        upper=m.upper,
+        free=m.free,
+        data=data,
+        de=study.de,
+        root_seed=app.seed,
+        noise_kind="measured",
+        records=records,
+    )
+    stages: dict[int, list[RunSpec]] = {}
+    for f in fits:
+        number = stage_of(f)
+        for seed in range(study.seeds):
+            stages.setdefault(number, []).append(
+                replace(
+                    base,
+                    key=fit_key(study.name, f.name, seed),
+                    stage=number,
+                    seed=seed,
+                    fit_on=f.on,
+                    experiment="+".join(f.on),
+                    init_from="" if f.init is None else fit_key(study.name, f.init, seed),
+                )
+            )
+    return [Stage(study, n, tuple(stages[n])) for n in sorted(stages)]
+
+
+def _with_init(store_path: Path, specs: tuple[RunSpec, ...]) -> tuple[RunSpec, ...]:
+    """Give each spec that starts from another run's final population that population."""
+    if not any(s.init_from for s in specs):
+        return specs
+    ds = open_results(store_path)
+    out = []
+    for s in specs:
+        if not s.init_from:
+            out.append(s)
+            continue
+        if s.init_from not in ds.run.values:
+            raise RuntimeError(f"run {s.key} starts from {s.init_from}, which is not done")
+        pop = ds.final_population.sel(run=s.init_from, param=list(s.param_names)).values
+        if not np.all(np.isfinite(pop)):
+            raise ValueError(
+                f"run {s.key} cannot start from {s.init_from}: that run's model lacks some "
+                f"of the parameters {list(s.param_names)}"
+            )
+        out.append(replace(s, init=pop))
+    return tuple(out)
 
 
 def reduced_range(best: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray):
@@ -131,7 +236,7 @@ def _provenance() -> dict[str, str]:
     return {"versions": str(versions), "git_commit": commit, "python": sys.version.split()[0]}
 
 
-def open_store(app: AppConfig, stages: list[Stage]) -> ResultsStore:
+def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None = None) -> ResultsStore:
     """Create the sweep's template store, or reopen it to resume."""
     import json
 
@@ -139,32 +244,93 @@ def open_store(app: AppConfig, stages: list[Stage]) -> ResultsStore:
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError("two runs of the sweep share a key; study names must be unique")
-    sizes = {"generation": stages[0].specs[0].de.generations + 1, "member": stages[0].specs[0].de.pop_size}
+    n_gen, n_mem = specs[0].de.generations + 1, specs[0].de.pop_size
     for s in specs:
-        if s.de.generations + 1 != sizes["generation"] or s.de.pop_size != sizes["member"]:
+        if s.de.generations + 1 != n_gen or s.de.pop_size != n_mem:
             raise ValueError("every study of one sweep must use the same de.generations and de.pop_size")
+    on_data = [s.records is not None for s in specs]
+    if any(on_data) and not all(on_data):
+        raise ValueError("one sweep cannot mix studies of simulated records and of a measured dataset")
     coords = {
-        "run_key": keys,
-        "study": [s.study for s in specs],
-        "noise_kind": [s.noise_kind for s in specs],
-        "nsr": [s.nsr for s in specs],
-        "stage": [s.stage for s in specs],
-        "seed": [s.seed for s in specs],
-        "experiment": [s.experiment for s in specs],
+        name: [getattr(s, attr) for s in specs]
+        for name, attr in (
+            ("run_key", "key"),
+            ("study", "study"),
+            ("noise_kind", "noise_kind"),
+            ("nsr", "nsr"),
+            ("stage", "stage"),
+            ("seed", "seed"),
+            ("experiment", "experiment"),
+            ("model", "model"),
+            ("init_from", "init_from"),
+        )
     }
-    time_axis = np.arange(app.data.n_samples) / app.data.fs
+    if all(on_data):  # there ``experiment`` is the dataset's dimension
+        coords["fitted_on"] = coords.pop("experiment")
+    params: list[str] = []
+    for s in specs:  # the union of every model's parameters, in order of first appearance
+        params += [p for p in s.param_names if p not in params]
+    axes = {
+        "generation": np.arange(n_gen),
+        "member": np.arange(n_mem),
+        "param": np.array(params, dtype="<U32"),
+    }
+    variables = dict(VARIABLES)
+    extra = None
+    if dataset is None:
+        variables.update(SIMULATED_VARIABLES)
+        axes["time"] = np.arange(app.data.n_samples) / app.data.fs
+        dt = app.data.dt
+    else:
+        variables.update(DATA_VARIABLES)
+        axes["experiment"] = dataset.experiment.values.astype("<U64")
+        axes["time"] = dataset.time.values
+        extra = dataset[["input", "output"]].rename(input="data_input", output="data_output")
+        extra = extra.assign_coords(experiment=axes["experiment"]).drop_attrs()
+        if "n_samples" in dataset.coords:
+            extra["data_n_samples"] = ("experiment", dataset["n_samples"].values.astype("int64"))
+            extra = extra.drop_vars("n_samples", errors="ignore")
+        dt = 1.0 / float(dataset.attrs["fs"])
     attrs = {
         "config": json.dumps(app.resolved, default=str),
         "sweep": app.sweep.name if app.sweep else "identify",
-        "model": app.model.name,
-        "dt": app.data.dt,
+        "model": specs[0].model,
+        "dt": dt,
         "substeps": app.data.substeps,
+        **(
+            {"input_kind": dataset.attrs["input_kind"], "output_kind": dataset.attrs["output_kind"]}
+            if dataset is not None
+            else {}
+        ),
         **_provenance(),
     }
     app.output_dir.mkdir(parents=True, exist_ok=True)
-    return ResultsStore.open_or_create(
-        app.output_dir / app.store_name, coords, time_axis, sizes, list(app.model.param_names), attrs
-    )
+    return ResultsStore.open_or_create(app.output_dir / app.store_name, coords, variables, axes, attrs, extra)
+
+
+def load_dataset(app: AppConfig) -> xr.Dataset | None:
+    """The measured dataset the sweep fits, validated, or None for simulated studies."""
+    if app.data.kind == "simulated":
+        return None
+    if app.data.kind == "valve_surrogate":
+        from pipeline.surrogate import valve_surrogate
+
+        return valve_surrogate(seed=app.data.seed)
+    from pipeline.data import load
+
+    return load(app.data.path, input_kind=app.data.input_kind, output_kind=app.data.output_kind)
+
+
+def check_models_fit_data(app: AppConfig, dataset: xr.Dataset) -> None:
+    """Refuse a model whose input or output kind differs from the dataset's, naming both."""
+    for study in app.sweep.studies if app.sweep else ():
+        model = get_model((study.model or app.model).name)
+        for key in ("input_kind", "output_kind"):
+            if getattr(model, key) != dataset.attrs[key]:
+                raise ValueError(
+                    f"model {model.name!r} takes {key}={getattr(model, key)!r} but the dataset "
+                    f"has {key}={dataset.attrs[key]!r}"
+                )
 
 
 def run(app: AppConfig, *, progress: bool = True) -> Path:
@@ -173,8 +339,14 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
     Runs already marked done are not recomputed. A run that raises is logged and left pending,
     so rerunning the same command retries it.
     """
-    stages = plan(app)
-    store = open_store(app, stages)
+    try:  # everything that can be wrong with the input is found here, before any run is dispatched
+        dataset = load_dataset(app)
+        if dataset is not None:
+            check_models_fit_data(app, dataset)
+        stages = plan(app, dataset)
+        store = open_store(app, stages, dataset)
+    except (ValueError, FileNotFoundError) as err:
+        raise ConfigError(str(err)) from err
     index_of = {key: i for i, key in enumerate(s.key for st in stages for s in st.specs)}
     n_total = len(index_of)
     status = store.status()
@@ -206,6 +378,7 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
             if stage.study.kind == "ranges" and stage.number > 1:
                 lower, upper = _stage_bounds(store.path, app, stage)
                 specs = _study_stage(app, stage.study, stage.number, (lower, upper)).specs
+            specs = _with_init(store.path, specs)
             by_index = {index_of[s.key]: s for s in specs}
             for batch in ex.map_batches(run_one, [(i, by_index[i]) for i in todo_idx]):
                 for index, _, err in batch:

@@ -148,14 +148,23 @@ def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
     """Every table the stored studies support, by name."""
     ds = final_summary(ds)
     tables: dict[str, pd.DataFrame] = {}
+    fits = {}
     for study in np.unique(ds.study.values):
         sub_stage = ds.stage.values[(ds.study == study).values]
+        if "mse" in ds:  # a measured dataset: fits studies
+            fits[study] = tables[f"{study}_fits"] = fits_table(ds, study)
+            continue
         if study == "identify":
             continue
         if sub_stage.max() > 1 or study.startswith("ranges"):
             tables[f"{study}_tables_1_3"] = ranges_table(ds, study)
         else:
             tables.update(noise_tables(ds, study))
+    linear = fits.get("linear")
+    if linear is not None and {"low", "high"} <= set(linear.index):
+        tables["table5"] = table5(linear)
+        if "boucwen" in fits:
+            tables["two_step"] = two_step_summary(linear, fits["boucwen"])
     return tables
 
 
@@ -167,3 +176,113 @@ def write_table(table: pd.DataFrame, folder: Path, name: str, note: str = "") ->
     md += table.to_markdown(floatfmt=".4g") + "\n"
     (folder / f"{name}.md").write_text(md)
     return md
+
+
+#: Table 5: the best linear systems of each level, their own and cross MSE (%)
+PAPER_TABLE5 = pd.DataFrame(
+    {
+        "P1": [5.42, 11.87],
+        "P2": [9687.0, 9021.0],
+        "P3": [1.22, 1.15],
+        "mse_own": [12.87, 16.10],
+        "mse_cross": [45.07, 41.87],
+    },
+    index=pd.Index(["low", "high"], name="fit"),
+)
+#: section 8.3: the Bouc-Wen fit on the low level, and the two-step model, MSE (%) per level
+PAPER_BOUCWEN = {"low": {"low": 11.17, "high": 41.10}, "two_step": {"low": 20.0, "high": 11.12}}
+
+
+def fit_name(run_key: str) -> str:
+    """The fit a run belongs to, from its key ``study/fit/seed=NNNN``."""
+    return run_key.split("/")[1]
+
+
+def fits_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
+    """Per fit of a ``fits`` study, the lowest-cost run over seeds: its parameters, its eq. 8 MSE and
+    fit 100 (1 - NRMSE) on every experiment (own and cross), and the spread of the parameters and
+    of the MSEs across seeds."""
+    sub = ds.isel(run=(ds.study == study).values)
+    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    labels = [str(e) for e in ds["experiment"].values]
+    rows = []
+    for fit in dict.fromkeys(fits):
+        at = np.flatnonzero(fits == fit)
+        cost = sub.best_cost.values[at]
+        i = at[int(np.argmin(cost))]
+        names = [
+            str(p) for p, v in zip(sub.param.values, sub.best_params.values[i], strict=True) if np.isfinite(v)
+        ]
+        row = {
+            "fit": fit,
+            "fitted_on": str(sub.fitted_on.values[i]),
+            "model": str(sub.model.values[i]),
+            "seeds": len(at),
+            "best_cost": float(sub.best_cost.values[i]),
+        }
+        row.update({p: float(sub.best_params.sel(param=p).values[i]) for p in names})
+        row.update({f"mse_{e}": float(v) for e, v in zip(labels, sub.mse.values[i], strict=True)})
+        row.update({f"fit%_{e}": float(v) for e, v in zip(labels, sub.fit_percent.values[i], strict=True)})
+        if len(at) > 1:
+            row.update(
+                {f"std_{p}": float(sub.best_params.sel(param=p).values[at].std(ddof=1)) for p in names}
+            )
+            row.update(
+                {
+                    f"std_mse_{e}": float(v)
+                    for e, v in zip(labels, sub.mse.values[at].std(axis=0, ddof=1), strict=True)
+                }
+            )
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("fit")
+
+
+def table5(fits: pd.DataFrame) -> pd.DataFrame:
+    """Table 5 from the linear fits of the low and high levels: parameters, own and cross MSE, and
+    the paper's figures."""
+    rows = []
+    for fit, other in (("low", "high"), ("high", "low")):
+        r = fits.loc[fit]
+        rows.append(
+            {
+                "fit": fit,
+                "P1": r["P1"],
+                "P2": r["P2"],
+                "P3": r["P3"],
+                "mse_own": r[f"mse_{fit}"],
+                "mse_cross": r[f"mse_{other}"],
+                "cross_over_own": r[f"mse_{other}"] / r[f"mse_{fit}"],
+                **{f"{k}_paper": v for k, v in PAPER_TABLE5.loc[fit].items()},
+            }
+        )
+    return pd.DataFrame(rows).set_index("fit")
+
+
+def two_step_summary(linear: pd.DataFrame, boucwen: pd.DataFrame) -> pd.DataFrame:
+    """The worse cross MSE of the linear models against each Bouc-Wen model's, and the cut in percent
+    (the issue's criterion: the two-step model cuts the worse linear cross MSE by >= 30 %)."""
+    worse_linear = max(linear.loc["low", "mse_high"], linear.loc["high", "mse_low"])
+    rows = [
+        {
+            "model": "linear (worse cross MSE)",
+            "mse_low": linear.loc["high", "mse_low"],
+            "mse_high": linear.loc["low", "mse_high"],
+            "worse_mse": worse_linear,
+            "cut_%": 0.0,
+        }
+    ]
+    for fit in boucwen.index:
+        worse = max(boucwen.loc[fit, "mse_low"], boucwen.loc[fit, "mse_high"])
+        paper = PAPER_BOUCWEN.get(fit, {})
+        rows.append(
+            {
+                "model": f"boucwen {fit}",
+                "mse_low": boucwen.loc[fit, "mse_low"],
+                "mse_high": boucwen.loc[fit, "mse_high"],
+                "worse_mse": worse,
+                "cut_%": 100 * (worse_linear - worse) / worse_linear,
+                "mse_low_paper": paper.get("low", np.nan),
+                "mse_high_paper": paper.get("high", np.nan),
+            }
+        )
+    return pd.DataFrame(rows).set_index("model")
