@@ -99,7 +99,8 @@ class StudyConfig:
 
 @dataclass(frozen=True)
 class FitConfig:
-    """One fit of a ``fits`` study: DE on the experiments ``on`` (``("all",)`` for every one), and
+    """One fit of a ``fits`` study (``experiments:`` in YAML): DE on the experiments ``on``
+    (``("all",)`` for every one), and
     optionally started from the final population of the fit named ``init`` with the same seed (the
     two-step method of section 8)."""
 
@@ -277,7 +278,8 @@ def _model_node(name: str) -> DictConfig:
 def _fit_configs(study: str, nodes) -> tuple[FitConfig, ...]:
     fits = []
     for node in nodes:
-        on = node.get("on", ["all"])
+        # not "on": YAML 1.1 reads that key as the boolean true
+        on = node.get("experiments", ["all"])
         on = (on,) if isinstance(on, str) else tuple(on)
         fits.append(FitConfig(str(node["name"]), tuple(str(e) for e in on), node.get("init")))
     names = [f.name for f in fits]

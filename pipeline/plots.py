@@ -165,6 +165,9 @@ def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
     """Every figure the stored studies support."""
     paths = []
     for study in np.unique(ds.study.values):
+        if "mse" in ds:
+            paths += fit_figures(ds, str(study), folder)
+            continue
         sub = ds.isel(run=(ds.study == study).values)
         is_boucwen = ds.attrs.get("model") == boucwen.MODEL.name
         if study == "identify":
@@ -197,3 +200,75 @@ def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
                     hysteresis(k, "nsr", folder / f"{stem}_hysteresis.png", f"{stem}: hysteresis loops")
                 )
     return paths
+
+
+def _fit_predictions(ds: xr.Dataset, study: str):
+    """Per fit of a study: its lowest-cost run's prediction of every experiment."""
+    from pipeline.tables import fit_name
+
+    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
+    sub = ds.isel(run=(ds.study == study).values)
+    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    cost = sub.best_cost.isel(generation=-1).values
+    out = {}
+    for fit in dict.fromkeys(fits):
+        at = np.flatnonzero(fits == fit)
+        i = at[int(np.argmin(cost[at]))]
+        model = get_model(str(sub.model.values[i]))
+        best = sub.best_params.isel(run=i, generation=-1).sel(param=list(model.param_names)).values
+        preds = {}
+        for e in ds.experiment.values:
+            n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else ds.sizes["time"]
+            u = ds.data_input.sel(experiment=e).values[:n]
+            preds[str(e)] = (
+                u,
+                ds.data_output.sel(experiment=e).values[:n],
+                model.simulate(best, u, dt, substeps=substeps),
+            )
+        out[fit] = (str(sub.fitted_on.values[i]), preds)
+    return out
+
+
+def fit_figures(ds: xr.Dataset, study: str, folder: Path) -> list[Path]:
+    """For a fits study: measured against predicted output per fit and experiment, in time (a window)
+    and in frequency (the H1 estimate of input-to-output transmissibility, Welch), as Figs 10-16."""
+    from scipy import signal
+
+    fs = 1.0 / float(ds.attrs["dt"])
+    preds = _fit_predictions(ds, study)
+    labels = [str(e) for e in ds.experiment.values]
+    shape = (len(preds), len(labels))
+    fig_t, ax_t = plt.subplots(*shape, figsize=(4.2 * shape[1], 2.2 * shape[0]), squeeze=False)
+    fig_f, ax_f = plt.subplots(*shape, figsize=(4.2 * shape[1], 2.4 * shape[0]), squeeze=False, sharex=True)
+    n_win = int(min(ds.sizes["time"], round(WINDOW_S * fs)))
+    for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
+        for c, e in enumerate(labels):
+            u, y, p = per_exp[e]
+            own = e in fitted_on.split("+")
+            t = np.arange(len(y)) / fs
+            mid = max(0, len(y) // 2 - n_win // 2)  # the strong part of a seismic-like record
+            ax_t[r, c].plot(t[mid : mid + n_win], y[mid : mid + n_win], "k-", lw=0.7, label="measured")
+            ax_t[r, c].plot(t[mid : mid + n_win], p[mid : mid + n_win], "r--", lw=0.7, label="model")
+            ax_t[r, c].set_title(f"fit {fit} on {e} ({'own' if own else 'cross'})", fontsize=8)
+            nper = min(512, len(u))
+            f, pxx = signal.welch(u, fs, nperseg=nper)
+            for series, style, lab in ((y, "k-", "measured"), (p, "r--", "model")):
+                if np.all(np.isfinite(series)):
+                    _, pxy = signal.csd(u, series, fs, nperseg=nper)
+                    ax_f[r, c].semilogy(f, np.abs(pxy) / np.maximum(pxx, 1e-300), style, lw=0.8, label=lab)
+            ax_f[r, c].set_title(f"fit {fit} on {e} ({'own' if own else 'cross'})", fontsize=8)
+    ax_t[0, 0].legend(fontsize=7)
+    ax_f[0, 0].legend(fontsize=7)
+    for ax in ax_f[-1]:
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_xlim(0, min(fs / 2, 60.0) if ds.attrs.get("input_kind") == "base_acceleration" else fs / 2)
+    for ax in ax_t[-1]:
+        ax.set_xlabel("time (s)")
+    fig_t.suptitle(f"{study}: measured and predicted output")
+    fig_f.suptitle(f"{study}: transmissibility |H1| measured and predicted")
+    fig_t.tight_layout()
+    fig_f.tight_layout()
+    return [
+        _save(fig_t, folder / f"{study}_overlay.png"),
+        _save(fig_f, folder / f"{study}_transmissibility.png"),
+    ]

@@ -15,13 +15,13 @@ sweep:
       model: valve_linear
       seeds: 10
       fits:
-        - {name: low, on: [low]}
-        - {name: high, on: [high]}
+        - {name: low, experiments: [low]}
+        - {name: high, experiments: [high]}
     boucwen:
       kind: fits
       model: valve_boucwen
       seeds: 10
       fits:
-        - {name: low, on: [low]}
-        - {name: two_step, on: [high], init: low}
-        - {name: joint, on: [low, high]}
+        - {name: low, experiments: [low]}
+        - {name: two_step, experiments: [high], init: low}
+        - {name: joint, experiments: [low, high]}

@@ -8,5 +8,5 @@ studies:
     kind: fits
     seeds: 4
     fits:
-      - {name: all, on: all}
+      - {name: all, experiments: all}
     leave_one_out: true

@@ -1,0 +1,95 @@
+"""Fits of a measured dataset: summed multi-experiment cost, leave-one-out, two-step warm start."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.config import ConfigError
+from pipeline.data import make_dataset, save
+from pipeline.models import get_model
+from pipeline.results import open_results
+from pipeline.signals import gaussian_force
+from pipeline.sweep import run
+
+from .test_sweep import app_for
+
+TRUE = np.array([1.0, 20.0, 6680.0])
+SMALL = ["sweep.seeds=2", "de.generations=25", "de.pop_size=10", "cluster=sync"]
+
+
+@pytest.fixture(scope="module")
+def three_levels(tmp_path_factory) -> Path:
+    """A linear oscillator at three force levels, 300 samples each, with 1 % output noise."""
+    rng = np.random.default_rng(7)
+    model = get_model("linear")
+    inputs, outputs = {}, {}
+    for label, rms in (("low", 2.0), ("mid", 8.0), ("high", 30.0)):
+        u = gaussian_force(300, rms, rng)
+        y = model.simulate(TRUE, u, 0.004)
+        inputs[label], outputs[label] = u, y + 0.01 * y.std() * rng.standard_normal(y.size)
+    path = tmp_path_factory.mktemp("data") / "three.nc"
+    save(make_dataset(inputs, outputs, fs=250.0, input_kind="force", output_kind="displacement"), path)
+    return path
+
+
+def test_identify_stores_the_cross_mse_matrix_and_leave_one_out(three_levels, tmp_path):
+    app = app_for(["+sweep=identify", f"data.path={three_levels}", "model=linear", *SMALL], tmp_path)
+    ds = open_results(run(app, progress=False)).load()
+    fits = sorted({k.split("/")[1] for k in ds.run.values})
+    assert fits == ["all", "without_high", "without_low", "without_mid"]
+    np.testing.assert_array_equal(ds.fitted_on.sel(run="identify/without_mid/seed=0000").values, "low+high")
+    model = get_model("linear")
+    for key in ds.run.values:
+        r = ds.sel(run=key)
+        best = r.best_params.isel(generation=-1).values
+        trained = str(r.fitted_on.values).split("+")
+        summed = 0.0
+        for e in ds.experiment.values:
+            u, y = ds.data_input.sel(experiment=e).values, ds.data_output.sel(experiment=e).values
+            mse = float(model.cost(best, u, y, 0.004))
+            np.testing.assert_allclose(float(r.mse.sel(experiment=e)), mse, rtol=1e-10)
+            summed += mse if e in trained else 0.0
+        # the fitted cost is the MSE summed over the fitted experiments (inside the box: no penalty)
+        np.testing.assert_allclose(float(r.best_cost.isel(generation=-1)), summed, rtol=1e-10)
+
+
+def test_two_step_starts_from_the_stored_final_population(tmp_path):
+    app = app_for(["+sweep=experimental", *SMALL, "sweep.studies.linear.seeds=2"], tmp_path)
+    ds = open_results(run(app, progress=False)).load()
+    for seed in range(2):
+        first = ds.sel(run=f"boucwen/low/seed={seed:04d}")
+        second = ds.sel(run=f"boucwen/two_step/seed={seed:04d}")
+        assert str(second.init_from.values) == f"boucwen/low/seed={seed:04d}"
+        assert int(second.stage) == int(first.stage) + 1
+        np.testing.assert_array_equal(
+            second.population.isel(generation=0).values, first.final_population.values
+        )
+    # linear runs have no Bouc-Wen parameters: NaN there, finite in their own
+    lin = ds.sel(run="linear/low/seed=0000").best_params.isel(generation=-1)
+    assert np.all(np.isfinite(lin.sel(param=["P1", "P2", "P3"]))) and np.all(
+        np.isnan(lin.sel(param=["P4", "P5", "P6"]))
+    )
+
+
+def test_model_that_does_not_fit_the_data_is_refused(three_levels, tmp_path):
+    app = app_for(["+sweep=identify", f"data.path={three_levels}", "model=valve_linear", *SMALL], tmp_path)
+    with pytest.raises(ConfigError, match="input_kind='base_acceleration'.*input_kind='force'"):
+        run(app, progress=False)
+    assert not (tmp_path / "results.zarr").exists()
+
+
+def test_fit_on_an_unknown_experiment_is_refused(three_levels, tmp_path):
+    app = app_for(
+        [
+            "+sweep=experimental",
+            f"data.path={three_levels}",
+            "data.kind=file",
+            "model=linear",
+            *SMALL,
+            "sweep.studies.linear.model=linear",
+        ],
+        tmp_path,
+    )
+    with pytest.raises(ConfigError, match="names experiments"):
+        run(app, progress=False)
