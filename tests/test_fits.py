@@ -74,7 +74,9 @@ def test_two_step_starts_from_the_stored_final_population(tmp_path):
 
 def test_model_that_does_not_fit_the_data_is_refused(three_levels, tmp_path):
     app = app_for(["+sweep=identify", f"data.path={three_levels}", "model=valve_linear", *SMALL], tmp_path)
-    with pytest.raises(ConfigError, match="input_kind='base_acceleration'.*input_kind='force'"):
+    with pytest.raises(
+        ConfigError, match=r"input_kind='base_acceleration' but the dataset has input_kind='force'"
+    ):
         run(app, progress=False)
     assert not (tmp_path / "results.zarr").exists()
 
