@@ -82,16 +82,8 @@ def test_model_that_does_not_fit_the_data_is_refused(three_levels, tmp_path):
 
 
 def test_fit_on_an_unknown_experiment_is_refused(three_levels, tmp_path):
-    app = app_for(
-        [
-            "+sweep=experimental",
-            f"data.path={three_levels}",
-            "data.kind=file",
-            "model=linear",
-            *SMALL,
-            "sweep.studies.linear.model=linear",
-        ],
-        tmp_path,
-    )
+    models = ["sweep.studies.linear.model=linear", "sweep.studies.boucwen.model=linear"]
+    overrides = ["+sweep=experimental", f"data.path={three_levels}", "data.kind=file", *models, *SMALL]
     with pytest.raises(ConfigError, match="names experiments"):
-        run(app, progress=False)
+        run(app_for(overrides, tmp_path), progress=False)
+    assert not (tmp_path / "results.zarr").exists()
