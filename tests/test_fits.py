@@ -82,8 +82,8 @@ def test_model_that_does_not_fit_the_data_is_refused(three_levels, tmp_path):
 
 
 def test_fit_on_an_unknown_experiment_is_refused(three_levels, tmp_path):
-    models = ["sweep.studies.linear.model=linear", "sweep.studies.boucwen.model=linear"]
-    overrides = ["+sweep=experimental", f"data.path={three_levels}", "data.kind=file", *models, *SMALL]
-    with pytest.raises(ConfigError, match="names experiments"):
+    fits = "sweep.studies.identify.fits=[{name: x, experiments: [low, nope]}]"
+    overrides = ["+sweep=identify", f"data.path={three_levels}", "model=linear", fits, *SMALL]
+    with pytest.raises(ConfigError, match=r"names experiments \['nope'\]"):
         run(app_for(overrides, tmp_path), progress=False)
     assert not (tmp_path / "results.zarr").exists()
