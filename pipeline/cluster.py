@@ -87,8 +87,9 @@ def _warmup_plugin():
     return Warmup()
 
 
-def jobqueue_cluster(cfg: ClusterConfig):
-    """A dask-jobqueue cluster object (not yet scaled) for ``slurm`` or ``pbs``."""
+def jobqueue_cluster(cfg: ClusterConfig, scheduler_options: dict | None = None):
+    """A dask-jobqueue cluster object (not yet scaled) for ``slurm`` or ``pbs``; its scheduler runs
+    here and must be reachable from the compute nodes (``scheduler_options`` to choose where)."""
     import dask_jobqueue
 
     cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[cfg.kind]
@@ -101,6 +102,8 @@ def jobqueue_cluster(cfg: ClusterConfig):
         # the same interpreter and environment on the compute nodes as here
         "python": sys.executable,
     }
+    if scheduler_options:
+        kwargs["scheduler_options"] = scheduler_options
     if cfg.queue:
         kwargs["queue"] = cfg.queue
     if cfg.account:

@@ -10,11 +10,13 @@ format 3 are not yet specified and zarr-python warns that they may become unread
 """
 
 import asyncio
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +48,35 @@ _TEMPLATE_COORDS = (
 
 
 class StoreError(RuntimeError):
-    """The path holds something that is not this sweep's store; nothing was written to it."""
+    """The path holds something that is not this sweep's store, or another process is writing it;
+    nothing was written to it."""
+
+
+@contextlib.contextmanager
+def writer_lock(path: Path) -> Iterator[None]:
+    """Hold the one-writer lock of the store at ``path`` (a ``.lock`` file beside it).
+
+    ``flock`` is released by the kernel when the holder dies, so a killed sweep never leaves a stale
+    lock behind; a second sweep into the same folder is refused instead of racing the first.
+    """
+    lock_path = Path(path).with_name(Path(path).name + ".lock")
+    with open(lock_path, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise StoreError(
+                f"{path} is being written by {holder}; wait for it to finish or choose another hydra.run.dir"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()}")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def signature(run_keys: Sequence[str], sizes: dict[str, int], axes: dict[str, Sequence]) -> str:

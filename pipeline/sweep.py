@@ -25,7 +25,7 @@ from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
 from pipeline.schema import DATA_VARIABLES, SIMULATED_VARIABLES, STATUS_DONE, VARIABLES
-from pipeline.store import ResultsStore
+from pipeline.store import ResultsStore, writer_lock
 
 log = logging.getLogger(__name__)
 
@@ -344,9 +344,18 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
         if dataset is not None:
             check_models_fit_data(app, dataset)
         stages = plan(app, dataset)
-        store = open_store(app, stages, dataset)
     except (ValueError, FileNotFoundError) as err:
         raise ConfigError(str(err)) from err
+    app.output_dir.mkdir(parents=True, exist_ok=True)
+    with writer_lock(app.output_dir / app.store_name):
+        try:
+            store = open_store(app, stages, dataset)
+        except ValueError as err:
+            raise ConfigError(str(err)) from err
+        return _dispatch(app, stages, store, progress)
+
+
+def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress: bool) -> Path:
     index_of = {key: i for i, key in enumerate(s.key for st in stages for s in st.specs)}
     n_total = len(index_of)
     status = store.status()
