@@ -10,6 +10,25 @@ the mutant with probability ``CR`` and one randomly chosen gene from it always. 
 generation is evaluated in one vectorised cost call, then greedy selection keeps the trial wherever
 its cost is not worse than the target's. Members may leave the search box; with ``penalty=True``
 the eq. 10 penalty (:func:`pipeline.objective.penalty`) is added to their cost instead of clipping.
+
+``jde`` is the self-adaptive DE of Brest, Greiner, Bošković, Mernik & Žumer (2006), "Self-adapting
+control parameters in differential evolution", IEEE Trans. Evol. Comput. 10(6): rand/1/bin with a
+scale factor :math:`F_i` and a crossover rate :math:`CR_i` per member. Before each generation,
+
+.. math::
+
+    F_i \\leftarrow \\begin{cases} F_l + r_1 F_u & r_2 < \\tau_1 \\\\ F_i & \\text{otherwise} \\end{cases}
+    \\qquad
+    CR_i \\leftarrow \\begin{cases} r_3 & r_4 < \\tau_2 \\\\ CR_i & \\text{otherwise} \\end{cases}
+
+with :math:`r_k \\sim U(0, 1)`, :math:`\\tau_1 = \\tau_2 = 0.1`, :math:`F_l = 0.1`, :math:`F_u = 0.9`
+(so :math:`F \\in [0.1, 1.0]`, :math:`CR \\in [0, 1]`); member :math:`i`'s trial is built with the new
+values, which survive only if the trial is selected, so settings that produce good trials spread
+with them. The ``F`` and ``CR`` arguments are every member's starting values (Brest et al. start
+from 0.5 and 0.9, the default DE's values).
+
+The random draws of ``rand1bin`` and ``best1bin`` are fixed: stored results are reproduced from
+their generator, and ``tests/test_jde.py`` guards the histories bit for bit.
 """
 
 from collections.abc import Callable
@@ -20,9 +39,14 @@ import numpy as np
 from pipeline.objective import check_bounds
 from pipeline.objective import penalty as box_penalty
 
-STRATEGIES = ("rand1bin", "best1bin")
+STRATEGIES = ("rand1bin", "best1bin", "jde")
 #: fewest members each strategy needs: the target plus the distinct members of its mutant
-MIN_POP = {"rand1bin": 4, "best1bin": 3}
+MIN_POP = {"rand1bin": 4, "best1bin": 3, "jde": 4}
+#: jDE (Brest et al. 2006): regeneration probabilities of F and CR, and F = F_l + U(0, 1) F_u
+JDE_TAU1 = 0.1
+JDE_TAU2 = 0.1
+JDE_F_L = 0.1
+JDE_F_U = 0.9
 
 
 @dataclass
@@ -35,12 +59,16 @@ class DEHistory:
     best_params : (G+1, D) the member holding it.
     population : (G+1, S, D) every member.
     costs : (G+1, S) their costs.
+    F, CR : (G+1, S) every member's control parameters (``jde`` only; ``None`` otherwise, where
+        they are the constant arguments).
     """
 
     best_cost: np.ndarray
     best_params: np.ndarray
     population: np.ndarray
     costs: np.ndarray
+    F: np.ndarray | None = None
+    CR: np.ndarray | None = None
 
 
 @dataclass
@@ -87,6 +115,14 @@ def _distinct_others(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
     return np.argsort(keys, axis=1)[:, :k]
 
 
+def _jde_controls(rng: np.random.Generator, f: np.ndarray, cr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """jDE's per-member regeneration of F and CR (Brest et al. 2006), from four uniform draws each."""
+    r = rng.random((f.size, 4))
+    f_new = np.where(r[:, 1] < JDE_TAU1, JDE_F_L + r[:, 0] * JDE_F_U, f)
+    cr_new = np.where(r[:, 3] < JDE_TAU2, r[:, 2], cr)
+    return f_new, cr_new
+
+
 def differential_evolution(
     cost: Callable[[np.ndarray], np.ndarray],
     lower: np.ndarray,
@@ -109,12 +145,12 @@ def differential_evolution(
     cost : ``cost(pop (S, D)) -> (S,)``; NaN is read as ``+inf``.
     lower, upper : (D,) search box; the initial population is uniform in it.
     pop_size, generations : population size S and number of generations G.
-    F, CR : mutation scale factor and crossover probability.
+    F, CR : mutation scale factor and crossover probability (``jde``: every member's initial values).
     rng : the only source of randomness (a Generator, or a seed for one).
     init : optional (S, D) starting population (the two-step method starts from a previous final
         population); ``pop_size`` must match it.
     penalty : add the eq. 10 penalty to members outside the box.
-    strategy : ``"rand1bin"`` (the paper's) or ``"best1bin"``.
+    strategy : ``"rand1bin"`` (the paper's), ``"best1bin"`` or ``"jde"`` (self-adaptive F and CR).
     callback : called as ``callback(generation, best_cost)`` after every generation.
 
     Returns
@@ -146,15 +182,28 @@ def differential_evolution(
     hist_pop = np.empty((generations + 1, pop_size, n_dim))
     hist_costs = np.empty((generations + 1, pop_size))
     hist_pop[0], hist_costs[0] = pop, costs
+    adaptive = strategy == "jde"
+    if adaptive:
+        member_f, member_cr = np.full(pop_size, float(F)), np.full(pop_size, float(CR))
+        hist_f, hist_cr = np.empty((generations + 1, pop_size)), np.empty((generations + 1, pop_size))
+        hist_f[0], hist_cr[0] = member_f, member_cr
     rows = np.arange(pop_size)
     for g in range(1, generations + 1):
+        # the draw order of rand1bin and best1bin must not change: stored runs replay it
         if strategy == "rand1bin":
             r = _distinct_others(rng, pop_size, 3)
             mutant = pop[r[:, 0]] + F * (pop[r[:, 1]] - pop[r[:, 2]])
-        else:
+            cr = CR
+        elif strategy == "best1bin":
             r = _distinct_others(rng, pop_size, 2)
             mutant = pop[np.argmin(costs)] + F * (pop[r[:, 0]] - pop[r[:, 1]])
-        cross = rng.random((pop_size, n_dim)) < CR
+            cr = CR
+        else:
+            trial_f, trial_cr = _jde_controls(rng, member_f, member_cr)
+            r = _distinct_others(rng, pop_size, 3)
+            mutant = pop[r[:, 0]] + trial_f[:, None] * (pop[r[:, 1]] - pop[r[:, 2]])
+            cr = trial_cr[:, None]
+        cross = rng.random((pop_size, n_dim)) < cr
         cross[rows, rng.integers(0, n_dim, pop_size)] = True
         trial = np.where(cross, mutant, pop)
         trial_costs = evaluate(trial)
@@ -162,6 +211,11 @@ def differential_evolution(
         pop = np.where(better[:, None], trial, pop)
         costs = np.where(better, trial_costs, costs)
         hist_pop[g], hist_costs[g] = pop, costs
+        if adaptive:
+            # a member's new F and CR live on only if they produced the trial that replaced it
+            member_f = np.where(better, trial_f, member_f)
+            member_cr = np.where(better, trial_cr, member_cr)
+            hist_f[g], hist_cr[g] = member_f, member_cr
         if callback is not None:
             callback(g, float(costs.min()))
 
@@ -171,6 +225,8 @@ def differential_evolution(
         best_params=hist_pop[np.arange(generations + 1), best_idx],
         population=hist_pop,
         costs=hist_costs,
+        F=hist_f if adaptive else None,
+        CR=hist_cr if adaptive else None,
     )
     i = int(np.argmin(costs))
     return DEResult(pop[i].copy(), float(costs[i]), pop, costs, history, pop_size * (generations + 1))
