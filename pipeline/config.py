@@ -95,6 +95,8 @@ class StudyConfig:
     model: "ModelConfig | None" = None
     fits: tuple["FitConfig", ...] = ()
     leave_one_out: bool = False
+    #: named DE settings compared by the study (each over every level and seed); empty: ``de`` only
+    settings: tuple[tuple[str, DEConfig], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -245,6 +247,10 @@ def _study_configs(
             raise ConfigError(
                 f"sweep {name!r}: the range reduction (eq. 13) needs at least 2 runs; got {seeds}"
             )
+        settings = tuple(
+            (str(k), _de_config({**base_de.__dict__, **OmegaConf.to_container(v)}))
+            for k, v in (s.get("settings") or {}).items()
+        )
         model = _model_config(_model_node(s.model)) if s.get("model") else None
         fits = _fit_configs(name, s.get("fits") or [])
         if kind == "fits" and not fits and not s.get("leave_one_out"):
@@ -261,6 +267,7 @@ def _study_configs(
                 model,
                 fits,
                 bool(s.get("leave_one_out", False)),
+                settings,
             )
         )
     return tuple(out)

@@ -12,6 +12,10 @@ from pipeline.results import open_results
 from pipeline.tables import build_tables, write_table
 
 NOTES = {
+    "noise_crb": "Spread (std, ddof=1) of the estimates across seeds against the Cramer-Rao bound"
+    " sqrt(sigma^2 [(S^T S)^-1]_jj) at the reference, sigma = NSR/100 std(clean); robust_*: 1.4826 MAD.",
+    "de_settings": "Success: best MSE below 1e-6 % after 200 generations; evaluations to target ="
+    " population size x (first generation below target + 1).",
     "ranges": "DE settings of this study: see the store's config attrs (the ranges sweep uses de=paper,"
     " F 0.9 / CR 0.5, unless de was set on the command line). Paper values in *_paper columns.",
     "noise": "MSE noisy: eq. 8 against the noisy reference, normalised by its variance; floor ="

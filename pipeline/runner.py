@@ -58,6 +58,8 @@ class RunSpec:
     #: a starting population (S, P) over all of the model's parameters, and the run it came from
     init: np.ndarray | None = field(default=None, compare=False)
     init_from: str = ""
+    #: name of the DE setting in a study that compares settings, else ""
+    de_setting: str = ""
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

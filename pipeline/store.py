@@ -34,6 +34,11 @@ ZARR_FORMAT = 2
 
 #: run coordinates fixed when the template is written; a run's write leaves them alone
 _TEMPLATE_COORDS = (
+    "de_setting",
+    "de_strategy",
+    "de_F",
+    "de_CR",
+    "de_pop_size",
     "run_key",
     "study",
     "noise_kind",
@@ -213,6 +218,15 @@ class ResultsStore:
         if runs:
             sync(self._write_async(runs))
 
+    def _to_store_axes(self, run: xr.Dataset) -> xr.Dataset:
+        """A run on the store's axes: a model with fewer parameters, or a smaller population, than
+        the store's leaves NaN in the rest."""
+        if "param" in run.dims:
+            run = run.reindex(param=self._params)
+        if "member" in run.dims and run.sizes["member"] < self._n_members:
+            run = run.pad(member=(0, self._n_members - run.sizes["member"]), constant_values=np.nan)
+        return run
+
     async def _write_async(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
         if self._arrays is None:  # metadata never changes after the template: open the arrays once
             group = await zarr_async.open_group(self.path, mode="r+", zarr_format=ZARR_FORMAT)
@@ -220,13 +234,14 @@ class ResultsStore:
             arrays = await asyncio.gather(*(group.getitem(n) for n in names))
             self._arrays = {n: a for n, a in zip(names, arrays, strict=True) if a.ndim and _is_run_array(a)}
             self._params = [str(p) for p in (await (await group.getitem("param")).getitem(slice(None)))]
+            self._n_members = (await group.getitem("member")).shape[0]
         arrays = self._arrays
 
         def values(name: str, run: xr.Dataset) -> np.ndarray:
             return np.asarray(run[name].values[0]).astype(RUN_COORDS.get(name, "float64"))
 
         # a model with fewer parameters than the store's union leaves NaN in the others
-        runs = [(i, run.reindex(param=self._params) if "param" in run.dims else run) for i, run in runs]
+        runs = [(i, self._to_store_axes(run)) for i, run in runs]
         await asyncio.gather(
             *(
                 arrays[n].setitem(i, values(n, run))

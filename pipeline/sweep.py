@@ -67,11 +67,24 @@ def _study_stage(
         root_seed=app.seed,
     )
     specs = []
-    for noise_kind in study.noise_kinds:
-        for nsr in study.levels:
-            for seed in range(study.seeds):
-                key = run_key(study.name, noise_kind, nsr, number, seed)
-                specs.append(replace(base, key=key, noise_kind=noise_kind, nsr=nsr, seed=seed))
+    for setting, de in study.settings or (("", study.de),):
+        for noise_kind in study.noise_kinds:
+            for nsr in study.levels:
+                for seed in range(study.seeds):
+                    key = run_key(study.name, noise_kind, nsr, number, seed)
+                    if setting:
+                        key = f"{study.name}/{setting}/seed={seed:04d}"
+                    specs.append(
+                        replace(
+                            base,
+                            key=key,
+                            noise_kind=noise_kind,
+                            nsr=nsr,
+                            seed=seed,
+                            de=de,
+                            de_setting=setting,
+                        )
+                    )
     return Stage(study, number, tuple(specs))
 
 
@@ -244,10 +257,11 @@ def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None =
     keys = [s.key for s in specs]
     if len(set(keys)) != len(keys):
         raise ValueError("two runs of the sweep share a key; study names must be unique")
-    n_gen, n_mem = specs[0].de.generations + 1, specs[0].de.pop_size
+    n_gen = specs[0].de.generations + 1
+    n_mem = max(s.de.pop_size for s in specs)  # smaller populations leave NaN members
     for s in specs:
-        if s.de.generations + 1 != n_gen or s.de.pop_size != n_mem:
-            raise ValueError("every study of one sweep must use the same de.generations and de.pop_size")
+        if s.de.generations + 1 != n_gen:
+            raise ValueError("every study of one sweep must use the same de.generations")
     on_data = [s.records is not None for s in specs]
     if any(on_data) and not all(on_data):
         raise ValueError("one sweep cannot mix studies of simulated records and of a measured dataset")
@@ -265,6 +279,16 @@ def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None =
             ("init_from", "init_from"),
         )
     }
+    # the DE settings of every run, so that studies with different settings stay comparable
+    coords.update(
+        {
+            "de_setting": [s.de_setting for s in specs],
+            "de_strategy": [s.de.strategy for s in specs],
+            "de_F": [s.de.F for s in specs],
+            "de_CR": [s.de.CR for s in specs],
+            "de_pop_size": [s.de.pop_size for s in specs],
+        }
+    )
     if all(on_data):  # there ``experiment`` is the dataset's dimension
         coords["fitted_on"] = coords.pop("experiment")
     params: list[str] = []

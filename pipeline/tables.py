@@ -146,7 +146,7 @@ def ranges_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
 
 def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
     """Every table the stored studies support, by name."""
-    ds = final_summary(ds)
+    full, ds = ds, final_summary(ds)
     tables: dict[str, pd.DataFrame] = {}
     fits = {}
     for study in np.unique(ds.study.values):
@@ -156,10 +156,19 @@ def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
             continue
         if study == "identify":
             continue
+        if "de_setting" in ds and (ds.de_setting.values[(ds.study == study).values] != "").all():
+            tables[f"{study}_table"] = de_settings_table(full, study)
+            continue
         if sub_stage.max() > 1 or study.startswith("ranges"):
             tables[f"{study}_tables_1_3"] = ranges_table(ds, study)
         else:
             tables.update(noise_tables(ds, study))
+            levels = [v for v in (1.0, 10.0, 100.0) if v in ds.nsr.values]
+            k = (ds.study == study) & (ds.noise_kind == "output")
+            if levels and ds.model.values[0] == "boucwen" and k.sum() >= 20 * len(levels):
+                from pipeline.uncertainty import crb_table
+
+                tables[f"{study}_crb"] = crb_table(full, levels=levels, study=str(study))
     linear = fits.get("linear")
     if linear is not None and {"low", "high"} <= set(linear.index):
         tables["table5"] = table5(linear)
@@ -286,3 +295,40 @@ def two_step_summary(linear: pd.DataFrame, boucwen: pd.DataFrame) -> pd.DataFram
             }
         )
     return pd.DataFrame(rows).set_index("model")
+
+
+#: the MSE (%) a run must reach to count as a success in the DE-settings study (issue 8)
+SUCCESS_MSE = 1e-6
+
+
+def de_settings_table(ds: xr.Dataset, study: str, target: float = SUCCESS_MSE) -> pd.DataFrame:
+    """Per DE setting: the success rate (share of seeds whose best cost falls below ``target``), the
+    evaluations to reach it (median and max over the successful seeds: population size times the
+    first generation below target, the initial population counted as generation 0), and the median
+    final MSE. Needs the per-generation ``best_cost`` history, so ``ds`` is the full store."""
+    sub = ds.isel(run=(ds.study == study).values)
+    hist = sub.best_cost.load().values
+    rows = []
+    for setting in dict.fromkeys(sub.de_setting.values):
+        at = np.flatnonzero(sub.de_setting.values == setting)
+        h = hist[at]
+        below = h < target
+        reached = below.any(axis=1)
+        first = np.argmax(below, axis=1)
+        pop = int(sub.de_pop_size.values[at[0]])
+        evals = (first[reached] + 1) * pop
+        rows.append(
+            {
+                "setting": str(setting),
+                "strategy": str(sub.de_strategy.values[at[0]]),
+                "F": float(sub.de_F.values[at[0]]),
+                "CR": float(sub.de_CR.values[at[0]]),
+                "pop_size": pop,
+                "seeds": len(at),
+                "success_rate": float(reached.mean()),
+                "evals_to_target_median": float(np.median(evals)) if evals.size else np.nan,
+                "evals_to_target_max": float(evals.max()) if evals.size else np.nan,
+                "final_mse_median": float(np.median(h[:, -1])),
+            }
+        )
+    return pd.DataFrame(rows).set_index("setting")

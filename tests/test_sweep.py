@@ -178,3 +178,22 @@ def test_interrupted_sweep_resumes_to_the_same_store(tmp_path):
     assert 5 <= (status == STATUS_DONE).sum() < status.size, "the kill must land mid-sweep"
     subprocess.run([*args, f"hydra.run.dir={cut_dir}"], check=True, cwd=REPO, capture_output=True)
     xr.testing.assert_identical(comparable(ref_dir / "results.zarr"), comparable(store))
+
+
+def test_de_settings_share_one_store_with_padded_populations(tmp_path):
+    from pipeline.tables import de_settings_table
+
+    app = app_for(
+        ["+sweep=de_settings", "cluster=sync", "sweep.seeds=2", "de.generations=10", "data.n_samples=200"],
+        tmp_path,
+    )
+    ds = open_results(run(app, progress=False)).load()
+    assert ds.sizes["member"] == 50 and ds.sizes["run"] == 13 * 2
+    small = ds.sel(run="de_settings/rand_F0.5_CR0.9_pop15/seed=0000")
+    assert np.isfinite(small.final_costs.values[:15]).all() and np.isnan(small.final_costs.values[15:]).all()
+    table = de_settings_table(ds, "de_settings")
+    assert len(table) == 13 and set(table.strategy) == {"rand1bin", "best1bin", "jde"}
+    for setting, row in table.iterrows():
+        runs = ds.isel(run=(ds.de_setting == setting).values)
+        assert row.success_rate == float((runs.best_cost.isel(generation=-1) < 1e-6).mean())
+        assert row.pop_size == int(runs.de_pop_size[0]) and row.F == float(runs.de_F[0])
