@@ -207,7 +207,9 @@ def differential_evolution(
         cross[rows, rng.integers(0, n_dim, pop_size)] = True
         trial = np.where(cross, mutant, pop)
         trial_costs = evaluate(trial)
-        better = trial_costs <= costs
+        # "not worse" keeps DE drifting along plateaus, but an infinite trial never replaces an
+        # infinite target: diverged members would otherwise random-walk to absurd values
+        better = (trial_costs < costs) | ((trial_costs == costs) & np.isfinite(costs))
         pop = np.where(better[:, None], trial, pop)
         costs = np.where(better, trial_costs, costs)
         hist_pop[g], hist_costs[g] = pop, costs

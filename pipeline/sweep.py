@@ -92,6 +92,12 @@ def plan(app: AppConfig, dataset: xr.Dataset | None = None) -> list[Stage]:
     """Every stage of the sweep, in order; later ranges stages carry placeholder bounds, and fits
     started from another fit's population carry no population yet."""
     if app.sweep is None:
+        if dataset is not None:
+            raise ValueError(
+                f"data.kind={app.data.kind!r}: a measured dataset is identified with "
+                "+sweep=identify (or +sweep=experimental); plain `python -m pipeline` "
+                "identifies the paper's simulated system"
+            )
         single = StudyConfig("identify", "noise", 1, app.de, ("output",), (0.0,), 1)
         stage = _study_stage(app, single, 1)
         return [Stage(single, 1, (replace(stage.specs[0], seed=app.seed, key="identify/reference"),))]

@@ -165,7 +165,8 @@ def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
             tables.update(noise_tables(ds, study))
             levels = [v for v in (1.0, 10.0, 100.0) if v in ds.nsr.values]
             k = (ds.study == study) & (ds.noise_kind == "output")
-            if levels and ds.model.values[0] == "boucwen" and k.sum() >= 20 * len(levels):
+            enough = all(int((k & (ds.nsr == v)).sum()) >= 20 for v in levels)
+            if levels and enough and str(ds.model.values[0]) == "boucwen":
                 from pipeline.uncertainty import crb_table
 
                 tables[f"{study}_crb"] = crb_table(full, levels=levels, study=str(study))

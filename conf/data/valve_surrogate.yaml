@@ -1,4 +1,6 @@
-# The surrogate valve plant of pipeline.surrogate (section 8 stand-in for the EDF records)
+# The surrogate valve plant of pipeline.surrogate (section 8 stand-in for the EDF records): levels "low"
+# and "high", 8 s at 500 Hz each, base acceleration in, relative acceleration out, output NSR 35 %.
+# A fixed file instead: `python -m pipeline.surrogate OUT.zarr --seed S`, then `data.path=OUT.zarr`.
 kind: valve_surrogate
 path: null
 n_samples: null
@@ -6,6 +8,8 @@ fs: null
 force_rms: null
 # fixes the surrogate's excitation and noise
 seed: 0
+# RK4 steps per sample for the models. Bouc-Wen members with large P5, P6 make z' stiff: at 1 substep
+# RK4 can blow up (cost +inf) where 2 substeps give a finite MSE
 substeps: 1
 input_kind: base_acceleration
 output_kind: acceleration

@@ -10,7 +10,13 @@ Bouc-Wen (eqs. 19-21), parameters ``[P1, ..., P6]``:
 .. math::
 
     \\ddot u + P_1 \\dot u + P_2 u + z = -P_3 \\ddot y, \\qquad
-    \\dot z = P_4 \\dot u - (P_5 |\\dot u| |z| + P_6 \\dot u |z|^2).
+    \\dot z = P_4 \\dot u - (P_5 |\\dot u| z |z| + P_6 \\dot u z^2).
+
+Eq. 21 as printed has :math:`P_5 |\\dot u| |z|`, without the sign of ``z``: that term then always
+decreases ``z``, its limits are asymmetric and a positive velocity drives ``z`` to minus infinity in
+finite time once it passes the lower one, which is not hysteresis. We read it as a typo (like the
+one in eq. 10) and use the n = 2 form of eq. 11, :math:`\\alpha |v| z |z| + \\beta v z^2`, which the
+P6 term already follows.
 
 The output at sample ``i`` is the acceleration evaluated from the state and the held input there.
 """
@@ -41,7 +47,7 @@ def _boucwen_rhs(y, p, f, dy):
     z = y[2]
     dy[0] = du
     dy[1] = -p[2] * f - p[0] * du - p[1] * y[0] - z
-    dy[2] = p[3] * du - (p[4] * abs(du) * abs(z) + p[5] * du * z * z)
+    dy[2] = p[3] * du - (p[4] * abs(du) * z * abs(z) + p[5] * du * z * z)
 
 
 @njit(fastmath=FASTMATH)
