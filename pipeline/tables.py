@@ -152,7 +152,7 @@ def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
     for study in np.unique(ds.study.values):
         sub_stage = ds.stage.values[(ds.study == study).values]
         if "mse" in ds:  # a measured dataset: fits studies
-            fits[study] = tables[f"{study}_fits"] = fits_table(ds, study)
+            fits[study] = tables[f"{study}_fits"] = fits_table(ds, study, output_variances(full))
             continue
         if study == "identify":
             continue
@@ -208,10 +208,21 @@ def fit_name(run_key: str) -> str:
     return run_key.split("/")[1]
 
 
-def fits_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
+def output_variances(ds: xr.Dataset) -> dict[str, float]:
+    """Variance of each stored experiment's measured output, over its own length."""
+    out = {}
+    for e in ds.experiment.values:
+        y = ds.data_output.sel(experiment=e).values
+        n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else y.size
+        out[str(e)] = float(np.var(y[:n]))
+    return out
+
+
+def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = None) -> pd.DataFrame:
     """Per fit of a ``fits`` study, the lowest-cost run over seeds: its parameters, its eq. 8 MSE and
-    fit 100 (1 - NRMSE) on every experiment (own and cross), and the spread of the parameters and
-    of the MSEs across seeds."""
+    fit 100 (1 - NRMSE) on every experiment (own and cross), the RMS error in output units when the
+    output variances are given (RMSE = sqrt(MSE / 100 var(y)), eq. 8 inverted), and the spread of the
+    parameters and of the MSEs across seeds."""
     sub = ds.isel(run=(ds.study == study).values)
     fits = np.array([fit_name(k) for k in sub.run_key.values])
     labels = [str(e) for e in ds["experiment"].values]
@@ -233,6 +244,13 @@ def fits_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
         row.update({p: float(sub.best_params.sel(param=p).values[i]) for p in names})
         row.update({f"mse_{e}": float(v) for e, v in zip(labels, sub.mse.values[i], strict=True)})
         row.update({f"fit%_{e}": float(v) for e, v in zip(labels, sub.fit_percent.values[i], strict=True)})
+        if variances:
+            row.update(
+                {
+                    f"rmse_{e}": float(np.sqrt(v / 100 * variances[e]))
+                    for e, v in zip(labels, sub.mse.values[i], strict=True)
+                }
+            )
         if len(at) > 1:
             row.update(
                 {f"std_{p}": float(sub.best_params.sel(param=p).values[at].std(ddof=1)) for p in names}
