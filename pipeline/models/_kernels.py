@@ -6,41 +6,107 @@ with classical fourth-order Runge-Kutta, the input held constant over each sampl
 
 ``FASTMATH`` deliberately omits ``nnan`` and ``ninf``: with them LLVM may delete the finiteness
 guards that turn a diverging member into ``+inf`` (a trap met while planning).
+
+Vector width. The population kernels loop over members innermost so LLVM vectorises that loop. On
+an AVX-512 CPU LLVM still emits 256-bit (ymm) code, because its tuning for those CPUs sets the
+``prefer-256-bit`` feature. Measured on the project's machine (2-core Xeon with AVX-512, 32
+members, N = 2500), the fused cost kernel ran at 2.3 ns per member-step with ymm and 1.6 ns with
+zmm, and 1.4 ns after the rewrite of the right-hand side below (against 22 ns for the scalar
+kernel). So, on import, this module asks numba for the host's features minus
+``prefer-256-bit``. That is a process-wide numba setting and takes effect only if no numba function
+has been defined yet in the process (numba fixes its target machine when the first ``@njit`` is
+created); it is skipped when ``NUMBA_CPU_NAME`` or ``NUMBA_CPU_FEATURES`` is set, when the CPU has
+no AVX-512, or when ``PIPELINE_WIDE_VECTORS=0``. :data:`WIDE_VECTORS` tells whether it applied. The
+numba cache keys on the features, so code cached under other settings is not reused by mistake.
+Results do not depend on the width beyond the last bits.
+
+Populations should be padded to a multiple of :data:`LANES` members: the vector loop leaves the
+remainder (up to 7 members with zmm) to a scalar loop, and 30 members unpadded ran 2.4 times
+slower per member-step than the same 30 padded to 32.
 """
 
+import os
+
 import numpy as np
-from numba import njit
+from numba.core import config as _numba_config
+from numba.core.registry import cpu_target as _cpu_target
+
+
+def _prefer_wide_vectors() -> bool:
+    """Drop LLVM's ``prefer-256-bit`` tuning on AVX-512 hosts; True when it took effect."""
+    if os.environ.get("PIPELINE_WIDE_VECTORS", "1").strip() == "0":
+        return False
+    if _numba_config.CPU_NAME is not None or _numba_config.CPU_FEATURES is not None:
+        return False  # the user chose the target; respect it
+    try:  # numba internals: if they move in a later release, fall back to numba's default
+        if "_toplevel_target_context" in vars(_cpu_target):
+            return False  # numba's target machine exists already: too late to change it
+        from numba.core.codegen import get_host_cpu_features
+
+        features = get_host_cpu_features()  # honours NUMBA_ENABLE_AVX=0
+    except (ImportError, AttributeError, TypeError):
+        return False
+    if "+avx512f" not in features.split(","):
+        return False
+    _numba_config.CPU_FEATURES = features + ",-prefer-256-bit"
+    return True
+
+
+#: whether this process's numba code was built with 512-bit vectors preferred (see module docstring)
+WIDE_VECTORS = _prefer_wide_vectors()
+
+from numba import njit  # noqa: E402  (after the target features are settled)
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: a state larger than this is taken as divergence; far above any physical response here
 DIVERGED = 1e100
 #: how many samples the fused cost kernel integrates between divergence checks
 CHECK_EVERY = 32
+#: pad populations to a multiple of this many members (doubles in a zmm register; two ymm)
+LANES = 8
 
 
 @njit(inline="always", fastmath=FASTMATH)
 def _bw_rhs(v, z, f, minv, c, alpha, beta, a):
-    # eq. 11: x' = v, v' = (f - c v - z)/m, z' = -alpha |v| z |z| - beta v z^2 + A v
+    # eq. 11: x' = v, v' = (f - c v - z)/m, z' = -alpha |v| z |z| - beta v z^2 + A v, the last
+    # written v (A - beta z^2) - alpha z |v z|: the same value in fewer operations and with a
+    # shorter dependency chain (faster in both the scalar and the population kernels)
     dv = (f - c * v - z) * minv
-    dz = -alpha * abs(v) * z * abs(z) - beta * v * z * z + a * v
+    dz = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
     return dv, dz
 
 
 @njit(inline="always", fastmath=FASTMATH)
-def _bw_rk4(x, v, z, f, h, minv, c, alpha, beta, a):
+def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
+    # One RK4 step of eq. 11 with 1/m folded into the stage weights (hhm = h/(2m), hm = h/m,
+    # h6m = h/(6m)), so the stages carry the force balance g = m v' and skip four multiplies.
+    # 77 flops as written (abs not counted): 4 x 11 in the right-hand sides, 12 in the stage
+    # arguments, 21 in the final combination; pipeline.bench uses this count.
     hh = 0.5 * h
-    dv1, dz1 = _bw_rhs(v, z, f, minv, c, alpha, beta, a)
-    v2 = v + hh * dv1
-    dv2, dz2 = _bw_rhs(v2, z + hh * dz1, f, minv, c, alpha, beta, a)
-    v3 = v + hh * dv2
-    dv3, dz3 = _bw_rhs(v3, z + hh * dz2, f, minv, c, alpha, beta, a)
-    v4 = v + h * dv3
-    dv4, dz4 = _bw_rhs(v4, z + h * dz3, f, minv, c, alpha, beta, a)
     h6 = h / 6.0
+    g1 = f - c * v - z
+    dz1 = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
+    v2 = v + hhm * g1
+    z2 = z + hh * dz1
+    g2 = f - c * v2 - z2
+    dz2 = v2 * (a - beta * (z2 * z2)) - alpha * (z2 * abs(v2 * z2))
+    v3 = v + hhm * g2
+    z3 = z + hh * dz2
+    g3 = f - c * v3 - z3
+    dz3 = v3 * (a - beta * (z3 * z3)) - alpha * (z3 * abs(v3 * z3))
+    v4 = v + hm * g3
+    z4 = z + h * dz3
+    g4 = f - c * v4 - z4
+    dz4 = v4 * (a - beta * (z4 * z4)) - alpha * (z4 * abs(v4 * z4))
     x = x + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-    v = v + h6 * (dv1 + 2.0 * dv2 + 2.0 * dv3 + dv4)
+    v = v + h6m * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
     z = z + h6 * (dz1 + 2.0 * dz2 + 2.0 * dz3 + dz4)
     return x, v, z
+
+
+@njit(inline="always", fastmath=FASTMATH)
+def _bw_rk4(x, v, z, f, h, minv, c, alpha, beta, a):
+    return _bw_rk4_folded(x, v, z, f, h, (0.5 * h) * minv, h * minv, (h / 6.0) * minv, c, alpha, beta, a)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -49,6 +115,9 @@ def boucwen_simulate_scalar(p, u, dt, substeps, out):
     minv = 1.0 / p[0]
     c, alpha, beta, a = p[1], p[2], p[3], p[4]
     h = dt / substeps
+    hhm = (0.5 * h) * minv
+    hm = h * minv
+    h6m = (h / 6.0) * minv
     x = 0.0
     v = 0.0
     z = 0.0
@@ -56,7 +125,7 @@ def boucwen_simulate_scalar(p, u, dt, substeps, out):
     for i in range(u.shape[0] - 1):
         f = u[i]
         for _ in range(substeps):
-            x, v, z = _bw_rk4(x, v, z, f, h, minv, c, alpha, beta, a)
+            x, v, z = _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a)
         out[i + 1] = x
 
 
@@ -70,6 +139,9 @@ def boucwen_simulate_population(pt, u, dt, substeps, out):
     minv = 1.0 / pt[0]
     c, alpha, beta, a = pt[1], pt[2], pt[3], pt[4]
     h = dt / substeps
+    hhm = (0.5 * h) * minv
+    hm = h * minv
+    h6m = (h / 6.0) * minv
     x = np.zeros(n_members)
     v = np.zeros(n_members)
     z = np.zeros(n_members)
@@ -78,7 +150,9 @@ def boucwen_simulate_population(pt, u, dt, substeps, out):
         f = u[i]
         for _ in range(substeps):
             for s in range(n_members):
-                x[s], v[s], z[s] = _bw_rk4(x[s], v[s], z[s], f, h, minv[s], c[s], alpha[s], beta[s], a[s])
+                x[s], v[s], z[s] = _bw_rk4_folded(
+                    x[s], v[s], z[s], f, h, hhm[s], hm[s], h6m[s], c[s], alpha[s], beta[s], a[s]
+                )
         for s in range(n_members):
             out[i + 1, s] = x[s]
 
@@ -95,6 +169,9 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
     minv = 1.0 / pt[0]
     c, alpha, beta, a = pt[1], pt[2], pt[3], pt[4]
     h = dt / substeps
+    hhm = (0.5 * h) * minv
+    hm = h * minv
+    h6m = (h / 6.0) * minv
     x = np.zeros(n_members)
     v = np.zeros(n_members)
     z = np.zeros(n_members)
@@ -106,7 +183,9 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
         r = ref[i + 1]
         for _ in range(substeps):
             for s in range(n_members):
-                x[s], v[s], z[s] = _bw_rk4(x[s], v[s], z[s], f, h, minv[s], c[s], alpha[s], beta[s], a[s])
+                x[s], v[s], z[s] = _bw_rk4_folded(
+                    x[s], v[s], z[s], f, h, hhm[s], hm[s], h6m[s], c[s], alpha[s], beta[s], a[s]
+                )
         for s in range(n_members):
             e = r - x[s]
             sse[s] += e * e

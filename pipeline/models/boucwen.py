@@ -38,9 +38,14 @@ def simulate(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1)
     flat, lead = check_params(params, 5)
     u = check_signal("u", u)
     dt, substeps = check_step(dt, substeps)
-    out = np.empty((u.shape[0], flat.shape[0]))
-    _kernels.boucwen_simulate_population(np.ascontiguousarray(flat.T), u, dt, substeps, out)
-    return np.ascontiguousarray(out.T).reshape(*lead, u.shape[0])
+    # pad to whole vectors with copies of the last member (valid, same cost), sliced away below
+    n = flat.shape[0]
+    pt = np.empty((5, n + (-n % _kernels.LANES)))
+    pt[:, :n] = flat.T
+    pt[:, n:] = flat[-1:].T
+    out = np.empty((u.shape[0], pt.shape[1]))
+    _kernels.boucwen_simulate_population(pt, u, dt, substeps, out)
+    return np.ascontiguousarray(out[:, :n].T).reshape(*lead, u.shape[0])
 
 
 def simulate_scalar(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1) -> np.ndarray:
@@ -71,9 +76,14 @@ def cost(params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, subst
     u = check_signal("u", u)
     ref = check_signal("ref", ref, u.shape[0])
     dt, substeps = check_step(dt, substeps)
-    sse = np.empty(flat.shape[0])
-    _kernels.boucwen_sse_population(np.ascontiguousarray(flat.T), u, ref, dt, substeps, sse)
-    return mse_from_sse(sse, ref).reshape(lead)
+    # pad to whole vectors with copies of the last member (valid, same cost), sliced away below
+    n = flat.shape[0]
+    pt = np.empty((5, n + (-n % _kernels.LANES)))
+    pt[:, :n] = flat.T
+    pt[:, n:] = flat[-1:].T
+    sse = np.empty(pt.shape[1])
+    _kernels.boucwen_sse_population(pt, u, ref, dt, substeps, sse)
+    return mse_from_sse(sse[:n], ref).reshape(lead)
 
 
 MODEL = Model("boucwen", PARAM_NAMES, "force", "displacement", simulate, cost)
