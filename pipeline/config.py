@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from pipeline.de import check_settings
 from pipeline.models import get_model, model_names
+from pipeline.models.base import HOLDS
 from pipeline.objective import check_bounds
 
 CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
@@ -48,6 +49,8 @@ class DataConfig:
     force_rms: float = 9.92
     seed: int = 0
     substeps: int = 1
+    #: how the model integrates between input samples: "zoh" (held) or "linear" (interpolated)
+    input_hold: str = "zoh"
     input_kind: str = "force"
     output_kind: str = "displacement"
 
@@ -193,6 +196,8 @@ def _data_config(node: DictConfig) -> DataConfig:
         for key in ("fs", "force_rms"):
             if not float(getattr(data, key)) > 0:
                 raise ConfigError(f"data.{key} must be positive; got {getattr(data, key)}")
+    if data.input_hold not in HOLDS:
+        raise ConfigError(f"data.input_hold={data.input_hold!r} is not one of {', '.join(HOLDS)}")
     if int(data.substeps) != data.substeps or data.substeps < 1:
         raise ConfigError(f"data.substeps must be a positive integer; got {data.substeps}")
     return data

@@ -59,6 +59,7 @@ def summed_cost(
     dt: float,
     *,
     substeps: int = 1,
+    hold: str = "zoh",
     full_params: np.ndarray | None = None,
     free: np.ndarray | None = None,
 ) -> Callable[[np.ndarray], np.ndarray]:
@@ -69,6 +70,7 @@ def summed_cost(
     model : the simulator.
     inputs, references : one (N_e,) input and reference per experiment; all share the parameters.
     dt, substeps : sampling interval and RK4 steps per sample.
+    hold : how the model integrates between input samples (``"zoh"`` or ``"linear"``).
     full_params, free : when some parameters are fixed, DE searches only ``free`` (a boolean mask
         over ``model.param_names``) and the fixed ones are taken from ``full_params``.
 
@@ -91,7 +93,7 @@ def summed_cost(
             pop = full
         total = np.zeros(pop.shape[:-1])
         for u, r in pairs:
-            total = total + model.cost(pop, u, r, dt, substeps=substeps)
+            total = total + model.cost(pop, u, r, dt, substeps=substeps, hold=hold)
         return total
 
     return cost

@@ -223,7 +223,7 @@ def _fit_predictions(ds: xr.Dataset, study: str):
             preds[str(e)] = (
                 u,
                 ds.data_output.sel(experiment=e).values[:n],
-                model.simulate(best, u, dt, substeps=substeps),
+                model.simulate(best, u, dt, substeps=substeps, hold=str(ds.attrs.get("input_hold", "zoh"))),
             )
         out[fit] = (str(sub.fitted_on.values[i]), preds)
     return out

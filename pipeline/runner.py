@@ -129,6 +129,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         fit_refs,
         spec.data.dt,
         substeps=spec.data.substeps,
+        hold=spec.data.input_hold,
         full_params=full_true,
         free=free,
     )
@@ -164,7 +165,10 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         }
     else:
         # the best vector on every experiment: the cross-MSE matrix needs no further simulation
-        preds = [model.simulate(best, r[1], spec.data.dt, substeps=spec.data.substeps) for r in spec.records]
+        preds = [
+            model.simulate(best, r[1], spec.data.dt, substeps=spec.data.substeps, hold=spec.data.input_hold)
+            for r in spec.records
+        ]
         records = {
             "mse": (
                 ("run", "experiment"),

@@ -327,6 +327,7 @@ def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None =
         "model": specs[0].model,
         "dt": dt,
         "substeps": app.data.substeps,
+        "input_hold": app.data.input_hold,
         **(
             {"input_kind": dataset.attrs["input_kind"], "output_kind": dataset.attrs["output_kind"]}
             if dataset is not None

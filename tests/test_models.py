@@ -275,3 +275,29 @@ def test_wide_vectors_flag_tells_the_truth():
     axpy(np.ones(64), 0.5, 1.0)
     asm = next(iter(axpy.inspect_asm().values()))
     assert ("zmm" in asm) == _kernels.WIDE_VECTORS
+
+
+def test_linear_input_hold_matches_solve_ivp_with_an_interpolated_input():
+    """hold='linear': the input interpolated linearly between samples, as solve_ivp sees it."""
+    model = get_model("linear")
+    p = np.array([1.0, 20.0, 6680.0])
+    dt = 0.004
+    u = np.random.default_rng(5).standard_normal(200) * 9.92
+    t = np.arange(u.size) * dt
+
+    def rhs(tt, y):
+        f = np.interp(tt, t, u)
+        return [y[1], (f - p[1] * y[1] - p[2] * y[0]) / p[0]]
+
+    ref = np.zeros(u.size)
+    y = np.zeros(2)
+    for i in range(u.size - 1):  # sample by sample, so the kink at each sample is respected
+        y = solve_ivp(rhs, (t[i], t[i + 1]), y, method="DOP853", rtol=1e-10, atol=1e-14).y[:, -1]
+        ref[i + 1] = y[0]
+    linear = model.simulate(p, u, dt, hold="linear")
+    held = model.simulate(p, u, dt, hold="zoh")
+    nmse = lambda a: 100 * np.sum((a - ref) ** 2) / (ref.size * np.var(ref))  # noqa: E731
+    assert nmse(linear) < 1e-3
+    assert nmse(held) > 100 * nmse(linear)  # the two holds really differ
+    with pytest.raises(ValueError, match="input hold 'cubic'"):
+        model.simulate(p, u, dt, hold="cubic")

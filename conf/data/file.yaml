@@ -6,6 +6,8 @@ fs: null
 force_rms: null
 seed: 0
 substeps: 1
+# between samples the model holds the input (zoh) or interpolates it linearly (linear)
+input_hold: zoh
 # used only for CSV files, which cannot carry the kinds
 input_kind: force
 output_kind: displacement

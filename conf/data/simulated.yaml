@@ -8,5 +8,7 @@ force_rms: 9.92
 seed: 0
 # RK4 steps per sample, for the data and the model alike
 substeps: 1
+# between samples the model holds the input (zoh) or interpolates it linearly (linear)
+input_hold: zoh
 input_kind: force
 output_kind: displacement

@@ -11,5 +11,7 @@ seed: 0
 # RK4 steps per sample for the models. Bouc-Wen members with large P5, P6 make z' stiff: at 1 substep
 # RK4 can blow up (cost +inf) where 2 substeps give a finite MSE
 substeps: 1
+# between samples the model holds the input (zoh) or interpolates it linearly (linear)
+input_hold: zoh
 input_kind: base_acceleration
 output_kind: acceleration

@@ -209,11 +209,14 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
 
 
 @njit(fastmath=FASTMATH)
-def generic_simulate(rhs, readout, n_states, params, u, dt, substeps, out):
+def generic_simulate(rhs, readout, n_states, params, u, dt, substeps, hold, out):
     """Any model given by ``rhs(y, p, f, dy)`` and ``readout(y, p, f) -> float``; member-outer loop.
 
     ``params`` is (S, P) and ``out`` is (S, N); after a divergence the rest of the row is ``+inf``.
-    Slower than the specialised Bouc-Wen kernels but lets one integrator serve every model and effect.
+    ``hold`` 0 holds the input over each sample (zero-order hold); 1 interpolates it linearly
+    between samples (first-order hold), the RK4 stages taking it at their own times, which suits
+    records of a continuous input sampled without a hold (the Bouc-Wen benchmark's, for one).
+    Slower than the specialised Bouc-Wen kernels but lets one integrator serve every model.
     """
     h = dt / substeps
     hh = 0.5 * h
@@ -232,18 +235,21 @@ def generic_simulate(rhs, readout, n_states, params, u, dt, substeps, out):
             out[s, i] = readout(y, p, u[i])
             if i == n_samples - 1:
                 break
-            f = u[i]
-            for _ in range(substeps):
-                rhs(y, p, f, k1)
+            slope = (u[i + 1] - u[i]) / substeps if hold == 1 else 0.0
+            for sub in range(substeps):
+                f0 = u[i] + sub * slope
+                fm = f0 + 0.5 * slope
+                f1 = f0 + slope
+                rhs(y, p, f0, k1)
                 for j in range(n_states):
                     yt[j] = y[j] + hh * k1[j]
-                rhs(yt, p, f, k2)
+                rhs(yt, p, fm, k2)
                 for j in range(n_states):
                     yt[j] = y[j] + hh * k2[j]
-                rhs(yt, p, f, k3)
+                rhs(yt, p, fm, k3)
                 for j in range(n_states):
                     yt[j] = y[j] + h * k3[j]
-                rhs(yt, p, f, k4)
+                rhs(yt, p, f1, k4)
                 for j in range(n_states):
                     y[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
             ok = True

@@ -38,6 +38,16 @@ def check_signal(name: str, x: np.ndarray, n: int | None = None) -> np.ndarray:
     return arr
 
 
+#: input holds a model may integrate with: over each sample, or linearly between samples
+HOLDS = {"zoh": 0, "linear": 1}
+
+
+def check_hold(hold: str) -> int:
+    if hold not in HOLDS:
+        raise ValueError(f"input hold {hold!r} is not one of {', '.join(HOLDS)}")
+    return HOLDS[hold]
+
+
 def check_step(dt: float, substeps: int) -> tuple[float, int]:
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite; got {dt}")
@@ -74,8 +84,8 @@ class Model:
     name : registry name (``model=NAME`` on the command line).
     param_names : parameter order of the last axis of ``params``.
     input_kind, output_kind : what the input drives and what the output measures (dataset layout).
-    simulate : ``simulate(params, u, dt, *, substeps=1) -> (..., N)``.
-    cost : ``cost(params, u, ref, dt, *, substeps=1) -> (...)``, eq. 8 in percent.
+    simulate : ``simulate(params, u, dt, *, substeps=1, hold="zoh") -> (..., N)``.
+    cost : ``cost(params, u, ref, dt, *, substeps=1, hold="zoh") -> (...)``, eq. 8 in percent.
     """
 
     name: str
@@ -101,22 +111,25 @@ def generic_model(
     output_kind: str,
 ) -> Model:
     """Build a :class:`Model` from numba ``rhs(y, p, f, dy)`` and ``readout(y, p, f)`` functions,
-    integrated by :func:`pipeline.models._kernels.generic_simulate` (RK4, zero-order-hold input)."""
+    integrated by :func:`pipeline.models._kernels.generic_simulate` (RK4; the input held over each
+    sample, or with ``hold="linear"`` interpolated linearly between samples)."""
     n_params = len(param_names)
 
-    def simulate(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1) -> np.ndarray:
+    def simulate(
+        params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    ) -> np.ndarray:
         flat, lead = check_params(params, n_params)
         u = check_signal("u", u)
         dt, substeps = check_step(dt, substeps)
         out = np.empty((flat.shape[0], u.shape[0]))
-        _kernels.generic_simulate(rhs, readout, n_states, flat, u, dt, substeps, out)
+        _kernels.generic_simulate(rhs, readout, n_states, flat, u, dt, substeps, check_hold(hold), out)
         return out.reshape(*lead, u.shape[0])
 
     def cost(
-        params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, substeps: int = 1
+        params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
     ) -> np.ndarray:
         ref = check_signal("ref", ref, np.shape(u)[0] if np.ndim(u) == 1 else None)
-        return mse(ref, simulate(params, u, dt, substeps=substeps))
+        return mse(ref, simulate(params, u, dt, substeps=substeps, hold=hold))
 
     simulate.__doc__ = f"Simulate the {name} model: params (..., {n_params}) in order {param_names}."
     cost.__doc__ = f"Eq. 8 MSE (percent) of the {name} model against ``ref``; +inf where it diverges."

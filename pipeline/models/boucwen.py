@@ -21,7 +21,9 @@ PARAM_NAMES = ("m", "c", "alpha", "beta", "A")
 REFERENCE = np.array([1.0, 20.0, 1.5, -1.5, 6680.0])
 
 
-def simulate(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1) -> np.ndarray:
+def simulate(
+    params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+) -> np.ndarray:
     """Displacement response of eq. 11.
 
     Parameters
@@ -30,12 +32,18 @@ def simulate(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1)
     u : (N,) input force, held constant over each sample interval.
     dt : sample interval in seconds.
     substeps : RK4 steps per sample.
+    hold : ``"zoh"`` only (see :mod:`pipeline.models.base`).
 
     Returns
     -------
     (..., N) displacement with ``x[..., 0] = 0``; NaN or inf after a divergence.
     """
     flat, lead = check_params(params, 5)
+    if hold != "zoh":  # the specialised kernels hold the input, as the paper's data do
+        raise ValueError(
+            f"the boucwen kernels hold the input over each sample; got hold={hold!r} "
+            "(boucwen_general also takes hold='linear')"
+        )
     u = check_signal("u", u)
     dt, substeps = check_step(dt, substeps)
     # pad to whole vectors with copies of the last member (valid, same cost), sliced away below
@@ -59,7 +67,9 @@ def simulate_scalar(params: np.ndarray, u: np.ndarray, dt: float, *, substeps: i
     return out.reshape(*lead, u.shape[0])
 
 
-def cost(params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, substeps: int = 1) -> np.ndarray:
+def cost(
+    params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+) -> np.ndarray:
     """Eq. 8 MSE in percent of every member against ``ref``, without storing trajectories.
 
     Parameters
@@ -73,6 +83,11 @@ def cost(params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, subst
     (...) MSE in percent; ``+inf`` where the simulation diverges, never NaN.
     """
     flat, lead = check_params(params, 5)
+    if hold != "zoh":  # the specialised kernels hold the input, as the paper's data do
+        raise ValueError(
+            f"the boucwen kernels hold the input over each sample; got hold={hold!r} "
+            "(boucwen_general also takes hold='linear')"
+        )
     u = check_signal("u", u)
     ref = check_signal("ref", ref, u.shape[0])
     dt, substeps = check_step(dt, substeps)
