@@ -33,6 +33,7 @@ import textwrap
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -541,11 +542,59 @@ def section_memory(ctx: Context) -> None:
     line("peak resident memory, largest child (compile probes)", f"{kids:.0f} MiB")
 
 
+def _sweep_once(n_workers: int, overrides: list[str]) -> dict:
+    """One noise sweep into a fresh folder on a LocalCluster of ``n_workers``; its timing stats.
+
+    The time counted is from dispatch to the last run stored (cluster start-up excluded, the
+    per-worker kernel warm-up included), and of it the time the driver spent writing the store.
+    """
+    import tempfile
+
+    from pipeline.config import compose_app
+    from pipeline.sweep import run as run_sweep
+
+    with tempfile.TemporaryDirectory() as out:
+        app = compose_app([*overrides, "cluster=local", f"cluster.n_workers={n_workers}"], Path(out))
+        stats: dict = {}
+        run_sweep(app, progress=False, stats=stats)
+    return stats
+
+
+def section_sweep(ctx: Context) -> None:
+    seeds = 5 if ctx.quick else 20
+    overrides = ["+sweep=noise", f"sweep.seeds={seeds}", "sweep.studies.noise.levels=[1,10,40,100]"]
+    rounds = 1 if ctx.quick else 2
+    line(
+        "noise sweep",
+        f"{4 * seeds} runs",
+        "(N = 2500, population 30, 200 generations), 1 and 2 workers alternated",
+    )
+    one, two = [], []
+    for _ in range(rounds):  # alternated, so drifting load hits both alike
+        one.append(_sweep_once(1, overrides))
+        two.append(_sweep_once(2, overrides))
+    for label, res in (("1 worker", one), ("2 workers", two)):
+        rate = np.median([r["runs"] / r["elapsed"] for r in res])
+        share = np.median([r["write_time"] / r["elapsed"] for r in res])
+        line(
+            f"throughput, {label}",
+            f"{rate:.1f} runs/s",
+            f"store writes {100 * share:.1f} % of the sweep time",
+        )
+    speedup = np.median(
+        [(b["runs"] / b["elapsed"]) / (a["runs"] / a["elapsed"]) for a, b in zip(one, two, strict=True)]
+    )
+    line("speed-up, 2 workers over 1 (per round, median)", f"{speedup:.2f} x", "(target >= 1.8 x)")
+    per_run = np.median([r["write_time"] / r["runs"] * 1e3 for r in one + two])
+    line("store write per run (driver)", f"{per_run:.1f} ms")
+
+
 SECTIONS: dict[str, Callable[[Context], None]] = {
     "machine": section_machine,
     "kernels": section_kernels,
     "compile": section_compile,
     "de": section_de,
+    "sweep": section_sweep,
     "memory": section_memory,
 }
 

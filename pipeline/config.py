@@ -339,5 +339,15 @@ def from_hydra(
     )
 
 
+def compose_app(overrides: list[str] | tuple[str, ...], output_dir: Path) -> AppConfig:
+    """Compose ``conf/`` with command-line style ``overrides`` outside a Hydra run (tests, benchmarks,
+    notebooks): the same :class:`AppConfig` that ``python -m pipeline OVERRIDES`` would build."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=list(overrides))
+    return from_hydra(cfg, output_dir=Path(output_dir), overrides=list(overrides))
+
+
 def with_output_dir(app: AppConfig, output_dir: Path) -> AppConfig:
     return replace(app, output_dir=Path(output_dir))

@@ -364,7 +364,7 @@ def check_models_fit_data(app: AppConfig, dataset: xr.Dataset) -> None:
                 )
 
 
-def run(app: AppConfig, *, progress: bool = True) -> Path:
+def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> Path:
     """Run (or resume) every stage of ``app``'s sweep into its store; return the store path.
 
     Runs already marked done are not recomputed. A run that raises is logged and left pending,
@@ -383,10 +383,10 @@ def run(app: AppConfig, *, progress: bool = True) -> Path:
             store = open_store(app, stages, dataset)
         except ValueError as err:
             raise ConfigError(str(err)) from err
-        return _dispatch(app, stages, store, progress)
+        return _dispatch(app, stages, store, progress, {} if stats is None else stats)
 
 
-def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress: bool) -> Path:
+def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress: bool, stats: dict) -> Path:
     index_of = {key: i for i, key in enumerate(s.key for st in stages for s in st.specs)}
     n_total = len(index_of)
     status = store.status()
@@ -430,6 +430,7 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
                 write_time += time.perf_counter() - t0
                 bar.update(len(batch))
     elapsed = time.perf_counter() - start
+    stats.update(runs=n_total - n_done, elapsed=elapsed, write_time=write_time)
     log.info(
         "%d runs in %.1f s (%.1f %% of it writing the store)",
         n_total - n_done,

@@ -10,9 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from hydra import compose, initialize_config_dir
 
-from pipeline.config import ConfigError, from_hydra
+from pipeline.config import ConfigError, compose_app
 from pipeline.models import get_model
 from pipeline.objective import penalty
 from pipeline.results import open_results
@@ -20,7 +19,6 @@ from pipeline.schema import STATUS_DONE
 from pipeline.store import StoreError
 from pipeline.sweep import reduced_range, run
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
 REPO = Path(__file__).resolve().parents[1]
 TINY = [
     "sweep.seeds=2",
@@ -32,9 +30,7 @@ TINY = [
 
 
 def app_for(overrides, out: Path):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("config", overrides=overrides)
-    return from_hydra(cfg, output_dir=out, overrides=overrides)
+    return compose_app(overrides, out)
 
 
 def comparable(path: Path) -> xr.Dataset:
