@@ -218,14 +218,25 @@ class ResultsStore:
         if runs:
             sync(self._write_async(runs))
 
-    def _to_store_axes(self, run: xr.Dataset) -> xr.Dataset:
-        """A run on the store's axes: a model with fewer parameters, or a smaller population, than
-        the store's leaves NaN in the rest."""
-        if "param" in run.dims:
-            run = run.reindex(param=self._params)
-        if "member" in run.dims and run.sizes["member"] < self._n_members:
-            run = run.pad(member=(0, self._n_members - run.sizes["member"]), constant_values=np.nan)
-        return run
+    def _row(self, name: str, run: xr.Dataset) -> np.ndarray:
+        """Run ``run``'s values of ``name`` laid out as one row of the store's array: a model with
+        fewer parameters, or a smaller population, than the store's leaves NaN in the rest. Plain
+        numpy: xarray's reindex and pad deep-copy attributes and cost more than the write itself."""
+        var = run[name]
+        values = np.asarray(var.values[0]).astype(RUN_COORDS.get(name, "float64"))
+        for axis, dim in enumerate(var.dims[1:]):
+            if dim == "param" and list(run["param"].values) != self._params:
+                where = [self._params.index(str(p)) for p in run["param"].values]
+            elif dim == "member" and values.shape[axis] < self._n_members:
+                where = list(range(values.shape[axis]))
+            else:
+                continue
+            shape = list(values.shape)
+            shape[axis] = len(self._params) if dim == "param" else self._n_members
+            full = np.full(shape, np.nan)
+            full[(slice(None),) * axis + (where,)] = values
+            values = full
+        return values
 
     async def _write_async(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
         if self._arrays is None:  # metadata never changes after the template: open the arrays once
@@ -237,20 +248,15 @@ class ResultsStore:
             self._n_members = (await group.getitem("member")).shape[0]
         arrays = self._arrays
 
-        def values(name: str, run: xr.Dataset) -> np.ndarray:
-            return np.asarray(run[name].values[0]).astype(RUN_COORDS.get(name, "float64"))
-
-        # a model with fewer parameters than the store's union leaves NaN in the others
-        runs = [(i, self._to_store_axes(run)) for i, run in runs]
         await asyncio.gather(
             *(
-                arrays[n].setitem(i, values(n, run))
+                arrays[n].setitem(i, self._row(n, run))
                 for i, run in runs
                 for n in arrays
                 if n != "status" and n in run
             )
         )
-        await asyncio.gather(*(arrays["status"].setitem(i, values("status", run)) for i, run in runs))
+        await asyncio.gather(*(arrays["status"].setitem(i, self._row("status", run)) for i, run in runs))
 
 
 def _is_run_array(array) -> bool:
