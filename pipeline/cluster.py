@@ -21,15 +21,14 @@ log = logging.getLogger(__name__)
 Outcome = tuple[int, Any, BaseException | None]
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernels every run needs."""
+def warm_up(models: Sequence[str] = ("boucwen",)) -> None:
+    """Compile (or load from numba's cache) the kernels of ``models`` before any run needs them."""
     import numpy as np
 
-    from pipeline.models import boucwen, get_model, model_names
+    from pipeline.models import get_model
 
     u = np.zeros(16)
-    boucwen.cost(boucwen.REFERENCE[None], u, np.arange(16.0), 0.004)
-    for name in model_names():
+    for name in models:
         m = get_model(name)
         m.cost(np.ones((1, m.n_params)), u, np.arange(16.0), 0.004)
 
@@ -75,14 +74,14 @@ class DaskExecutor:
             yield outcomes
 
 
-def _warmup_plugin():
+def _warmup_plugin(models: Sequence[str]):
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class Warmup(WorkerPlugin):
         name = "pipeline-warmup"
 
         def setup(self, worker):  # runs on every worker, including ones started later
-            warm_up()
+            warm_up(models)
 
     return Warmup()
 
@@ -112,10 +111,13 @@ def jobqueue_cluster(cfg: ClusterConfig, scheduler_options: dict | None = None):
 
 
 @contextlib.contextmanager
-def executor(cfg: ClusterConfig) -> Iterator[SyncExecutor | DaskExecutor]:
-    """The executor ``cfg`` asks for; a Dask cluster it starts is closed on exit."""
+def executor(
+    cfg: ClusterConfig, models: Sequence[str] = ("boucwen",)
+) -> Iterator[SyncExecutor | DaskExecutor]:
+    """The executor ``cfg`` asks for, its workers' kernels for ``models`` compiled; a Dask cluster
+    it starts is closed on exit."""
     if cfg.kind == "sync":
-        warm_up()
+        warm_up(models)
         yield SyncExecutor()
         return
     from distributed import Client, LocalCluster
@@ -140,7 +142,7 @@ def executor(cfg: ClusterConfig) -> Iterator[SyncExecutor | DaskExecutor]:
         cluster.scale(jobs=cfg.n_workers)
         client = Client(cluster)
     try:
-        client.register_plugin(_warmup_plugin())
+        client.register_plugin(_warmup_plugin(tuple(models)))
         with contextlib.suppress(Exception):  # older schedulers cannot forward logs
             client.forward_logging()
         yield DaskExecutor(client)

@@ -397,7 +397,7 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
     write_time = 0.0
     start = time.perf_counter()
     with (
-        executor(app.cluster) as ex,
+        executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex,
         tqdm(
             total=n_total,
             initial=n_done,
