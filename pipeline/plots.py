@@ -268,7 +268,46 @@ def fit_figures(ds: xr.Dataset, study: str, folder: Path) -> list[Path]:
     fig_f.suptitle(f"{study}: transmissibility |H1| measured and predicted")
     fig_t.tight_layout()
     fig_f.tight_layout()
-    return [
+    paths = [
         _save(fig_t, folder / f"{study}_overlay.png"),
         _save(fig_f, folder / f"{study}_transmissibility.png"),
     ]
+    if any(str(m) == "valve_boucwen" for m in ds.model.values[(ds.study == study).values]):
+        paths.append(valve_loops(ds, study, folder / f"{study}_hysteresis.png"))
+    return paths
+
+
+def valve_loops(ds: xr.Dataset, study: str, path: Path) -> Path:
+    """Fig. 17: hysteretic force against relative displacement of each Bouc-Wen fit's best run on
+    every experiment."""
+    from pipeline.models.valve import boucwen_loops
+    from pipeline.tables import fit_name
+
+    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
+    hold = str(ds.attrs.get("input_hold", "zoh"))
+    sub = ds.isel(run=(ds.study == study).values)
+    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    cost = sub.best_cost.isel(generation=-1).values
+    names = list(dict.fromkeys(fits))
+    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.4), squeeze=False)
+    for ax, fit in zip(axes[0], names, strict=True):
+        at = np.flatnonzero(fits == fit)
+        i = at[int(np.argmin(cost[at]))]
+        best = (
+            sub.best_params.isel(run=i, generation=-1).sel(param=["P1", "P2", "P3", "P4", "P5", "P6"]).values
+        )
+        # largest record first, so the smaller loops are drawn on top of it
+        for e in sorted(
+            ds.experiment.values, key=lambda e: -float(np.nanstd(ds.data_input.sel(experiment=e)))
+        ):
+            n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else ds.sizes["time"]
+            u = ds.data_input.sel(experiment=e).values[:n]
+            rel, z = boucwen_loops(best, u, dt, substeps=substeps, hold=hold)
+            ax.plot(rel, z, lw=0.5, label=str(e))
+        ax.set_title(f"fit {fit} (on {sub.fitted_on.values[i]})", fontsize=9)
+        ax.set_xlabel("relative displacement u (m)")
+    axes[0, 0].set_ylabel("z (per unit mass)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{study}: hysteresis loops of the identified models (Fig. 17)")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -21,6 +21,7 @@ P6 term already follows.
 The output at sample ``i`` is the acceleration evaluated from the state and the held input there.
 """
 
+import numpy as np
 from numba import njit
 
 from pipeline.models._kernels import FASTMATH
@@ -73,3 +74,44 @@ BOUCWEN = generic_model(
     input_kind="base_acceleration",
     output_kind="acceleration",
 )
+
+
+@njit(fastmath=FASTMATH)
+def _relative_displacement(y, p, f):
+    return y[0]
+
+
+@njit(fastmath=FASTMATH)
+def _hysteretic_force(y, p, f):
+    return y[2]
+
+
+_BOUCWEN_U = generic_model(
+    "valve_boucwen:u",
+    BOUCWEN_PARAM_NAMES,
+    3,
+    _boucwen_rhs,
+    _relative_displacement,
+    input_kind="base_acceleration",
+    output_kind="displacement",
+)
+_BOUCWEN_Z = generic_model(
+    "valve_boucwen:z",
+    BOUCWEN_PARAM_NAMES,
+    3,
+    _boucwen_rhs,
+    _hysteretic_force,
+    input_kind="base_acceleration",
+    output_kind="force",
+)
+
+
+def boucwen_loops(
+    params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The relative displacement ``u`` and hysteretic force ``z`` of eqs. 19-21 (Fig. 17's loops),
+    by the same integrator as :data:`BOUCWEN`; not registered as models."""
+    return (
+        _BOUCWEN_U.simulate(params, u, dt, substeps=substeps, hold=hold),
+        _BOUCWEN_Z.simulate(params, u, dt, substeps=substeps, hold=hold),
+    )
