@@ -1,5 +1,6 @@
 """The one library call behind the command line: run the sweep, then tables and figures."""
 
+import json
 import logging
 import time
 from dataclasses import replace
@@ -32,6 +33,26 @@ def _print_single(store_path, app: AppConfig, wall: float) -> None:
 def run_app(app: AppConfig) -> None:
     """Run what ``app`` describes and report it; every run ends by printing the output folder."""
     start = time.perf_counter()
+    if app.sweep is not None and app.sweep.name in ("diagnose", "blind"):
+        from pipeline.diagnosis_sweep import run_blind_study, run_diagnose
+
+        try:
+            if app.sweep.name == "diagnose":
+                result = run_diagnose(app)
+                print(
+                    json.dumps(
+                        {k: result[k] for k in ("nominal_model", "heldout", "effect", "gap")},
+                        indent=2,
+                        default=float,
+                    )
+                )
+            else:
+                run_blind_study(app)
+        except StoreError as err:
+            raise UserError(str(err)) from None
+        print(f"{app.sweep.name}: done in {time.perf_counter() - start:.1f} s")
+        print(f"Output folder: {app.output_dir.resolve()}")
+        return
     if app.sweep is None:
         # one run: starting a cluster would cost more than the run itself
         app = replace(app, cluster=replace(app.cluster, kind="sync"))

@@ -121,6 +121,25 @@ class SweepConfig:
 
 
 @dataclass(frozen=True)
+class DiagnoseConfig:
+    """Settings of ``+sweep=diagnose`` and ``+sweep=blind`` (keywords of
+    :func:`pipeline.diagnose.core.diagnose`; ``datasets`` and ``blind_*`` for the blind study)."""
+
+    heldout: str | None = None
+    seeds: int = 4
+    generations: int = 150
+    refit_generations: int = 80
+    where_generations: int = 40
+    top_k: int = 3
+    max_effects: int = 2
+    candidates: tuple[str, ...] | None = None
+    datasets: int = 40
+    blind_samples: int = 1500
+    blind_nsr: float = 2.0
+    blind_none_fraction: float = 0.2
+
+
+@dataclass(frozen=True)
 class AppConfig:
     model: ModelConfig
     data: DataConfig
@@ -129,6 +148,7 @@ class AppConfig:
     store_name: str = "results.zarr"
     seed: int = 0
     sweep: SweepConfig | None = None
+    diagnose: DiagnoseConfig | None = None
     output_dir: Path = Path(".")
     resolved: dict[str, Any] = field(default_factory=dict)
 
@@ -278,6 +298,32 @@ def _study_configs(
     return tuple(out)
 
 
+DIAGNOSIS_SWEEPS = ("diagnose", "blind")
+
+
+def _diagnose_config(node, sweep: str) -> DiagnoseConfig:
+    values = dict(OmegaConf.to_container(node, resolve=True)) if isinstance(node, DictConfig) else dict(node)
+    unknown = set(values) - set(DiagnoseConfig.__dataclass_fields__)
+    if unknown:
+        raise ConfigError(f"diagnose has unknown keys {sorted(unknown)}")
+    if values.get("candidates") is not None:
+        from pipeline.models.effects import EFFECTS
+
+        values["candidates"] = tuple(values["candidates"])
+        bad = [e for e in values["candidates"] if e not in EFFECTS]
+        if bad:
+            raise ConfigError(f"diagnose.candidates has unknown effects {bad}; known: {', '.join(EFFECTS)}")
+    d = DiagnoseConfig(**values)
+    if sweep == "diagnose" and not d.heldout:
+        raise ConfigError(
+            "+sweep=diagnose needs diagnose.heldout=LABEL (the experiment kept out of every fit)"
+        )
+    for key in ("seeds", "generations", "refit_generations", "where_generations", "top_k", "datasets"):
+        if int(getattr(d, key)) < 1:
+            raise ConfigError(f"diagnose.{key} must be at least 1; got {getattr(d, key)}")
+    return d
+
+
 def _model_node(name: str) -> DictConfig:
     """A study's own model: ``conf/model/NAME.yaml``, as ``model=NAME`` would compose it."""
     path = CONF_DIR / "model" / f"{name}.yaml"
@@ -324,7 +370,11 @@ def from_hydra(
     de = _de_config(cfg.de)
     de_from_command_line = any(o.lstrip("+~").split("=")[0].split(".")[0] == "de" for o in overrides)
     sweep = None
-    if cfg.get("sweep") is not None:
+    diagnose = None
+    if cfg.get("sweep") is not None and cfg.sweep.name in DIAGNOSIS_SWEEPS:
+        sweep = SweepConfig(str(cfg.sweep.name), ())
+        diagnose = _diagnose_config(cfg.get("diagnose") or {}, str(cfg.sweep.name))
+    elif cfg.get("sweep") is not None:
         sweep = SweepConfig(str(cfg.sweep.name), _study_configs(cfg.sweep, de, de_from_command_line))
     return AppConfig(
         model=_model_config(cfg.model),
@@ -334,6 +384,7 @@ def from_hydra(
         store_name=str(cfg.store.name),
         seed=int(cfg.seed),
         sweep=sweep,
+        diagnose=diagnose,
         output_dir=Path(output_dir),
         resolved=OmegaConf.to_container(cfg, resolve=True),
     )

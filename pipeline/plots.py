@@ -311,3 +311,26 @@ def valve_loops(ds: xr.Dataset, study: str, path: Path) -> Path:
     fig.suptitle(f"{study}: hysteresis loops of the identified models (Fig. 17)")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def confusion_figure(confusion, path: Path) -> Path:
+    """The blind study's confusion matrix (rows hidden effect, columns named), counts annotated."""
+    fig, ax = plt.subplots(figsize=(1 + 0.7 * confusion.shape[1], 1 + 0.55 * confusion.shape[0]))
+    ax.imshow(confusion.values, cmap="Blues")
+    ax.set_xticks(range(confusion.shape[1]), confusion.columns, rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(confusion.shape[0]), confusion.index, fontsize=8)
+    for (r, c), v in np.ndenumerate(confusion.values):
+        if v:
+            ax.text(
+                c,
+                r,
+                str(v),
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="white" if v > confusion.values.max() / 2 else "black",
+            )
+    ax.set_xlabel("named by the diagnosis")
+    ax.set_ylabel("hidden effect")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -199,6 +199,22 @@ class ResultsStore:
         os.replace(tmp, path)  # the store appears only once its template is complete
         return cls(path)
 
+    def append_rows(
+        self, coords: dict[str, Sequence], variables: dict[str, tuple[str, ...]], axes: dict
+    ) -> None:
+        """Add pending rows for new runs (their coordinates written, their data not yet): for studies
+        whose runs are decided as they go, such as the diagnosis. Only the one writer calls this."""
+        # appending rewrites the group's attributes: carry the existing ones over
+        attrs = dict(xr.open_zarr(self.path, consolidated=False).attrs)
+        rows = _template(coords, variables, {k: v for k, v in axes.items()}, None, attrs)
+        rows = rows.drop_vars([d for d in axes if d in rows.variables])
+        rows.to_zarr(self.path, append_dim="run", compute=False, consolidated=False)
+        self._arrays = None  # shapes changed: reopen before the next write
+
+    def keys(self) -> np.ndarray:
+        """The run key of every row."""
+        return xr.open_zarr(self.path, consolidated=False)["run_key"].values
+
     def status(self) -> np.ndarray:
         """The status of every run, read fresh from disk."""
         return xr.open_zarr(self.path, consolidated=False)["status"].values
@@ -227,12 +243,12 @@ class ResultsStore:
         for axis, dim in enumerate(var.dims[1:]):
             if dim == "param" and list(run["param"].values) != self._params:
                 where = [self._params.index(str(p)) for p in run["param"].values]
-            elif dim == "member" and values.shape[axis] < self._n_members:
+            elif dim in ("member", "generation") and values.shape[axis] < self._sizes[dim]:
                 where = list(range(values.shape[axis]))
             else:
                 continue
             shape = list(values.shape)
-            shape[axis] = len(self._params) if dim == "param" else self._n_members
+            shape[axis] = len(self._params) if dim == "param" else self._sizes[dim]
             full = np.full(shape, np.nan)
             full[(slice(None),) * axis + (where,)] = values
             values = full
@@ -245,7 +261,7 @@ class ResultsStore:
             arrays = await asyncio.gather(*(group.getitem(n) for n in names))
             self._arrays = {n: a for n, a in zip(names, arrays, strict=True) if a.ndim and _is_run_array(a)}
             self._params = [str(p) for p in (await (await group.getitem("param")).getitem(slice(None)))]
-            self._n_members = (await group.getitem("member")).shape[0]
+            self._sizes = {d: (await group.getitem(d)).shape[0] for d in ("member", "generation")}
         arrays = self._arrays
 
         await asyncio.gather(
