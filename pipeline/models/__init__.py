@@ -1,4 +1,9 @@
-"""Simulators. ``get_model(name)`` returns a :class:`~pipeline.models.base.Model` by registry name."""
+"""Simulators. ``get_model(name)`` returns a :class:`~pipeline.models.base.Model` by registry name.
+
+Besides the registered models, ``get_model`` resolves augmented names ``"nominal+effect[+...]"``
+(for instance ``"linear+cubic_stiffness"``, see :mod:`pipeline.models.effects`), built on first
+use and cached, so that a model can be sent to a worker by name.
+"""
 
 from pipeline.models.base import Model
 
@@ -17,7 +22,14 @@ def model_names() -> list[str]:
 
 
 def get_model(name: str) -> Model:
-    """The model registered as ``name``; a ``KeyError`` naming the known ones otherwise."""
+    """The model registered as ``name``, or the augmented model ``"nominal+effect[+...]"``.
+
+    A ``KeyError`` naming the known models (or the bad nominal or effect) otherwise.
+    """
+    if "+" in name:
+        from pipeline.models.effects import get_augmented
+
+        return get_augmented(name)
     models = _registry()
     if name not in models:
         raise KeyError(f"unknown model {name!r}; known models: {', '.join(sorted(models))}")

@@ -1,0 +1,227 @@
+"""The fitting service the diagnosis runs every DE fit through.
+
+The diagnosis never calls DE itself: it describes each fit as a :class:`FitJob` and hands a batch of
+independent jobs to a :data:`FitFn`, which returns one :class:`FitResult` per job in the same order.
+:func:`fit_local` runs them serially in this process; a caller can instead ship the batch to Dask
+workers (models resolve by name through :func:`pipeline.models.get_model`; :func:`run_fit` is the
+pure function a worker calls) and write each result to its store. Jobs and results are plain data
+(strings, tuples, numpy arrays), so they pickle.
+
+Each fit minimises the eq. 8 MSE summed over the job's experiments
+(:func:`pipeline.objective.summed_cost`) plus the eq. 10 penalty, over the free parameters only.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import xarray as xr
+
+from pipeline.data import experiment_arrays
+from pipeline.de import check_settings, differential_evolution
+from pipeline.models import get_model
+from pipeline.objective import check_bounds, summed_cost
+
+
+def job_seed(seed: int, key: str) -> tuple[int, int]:
+    """Entropy of a job's ``SeedSequence``: the diagnosis seed and a CRC of the job key.
+
+    Results then depend on the key, never on the order in which a scheduler runs the jobs.
+    """
+    return (int(seed), zlib.crc32(key.encode()))
+
+
+@dataclass(frozen=True, eq=False)
+class FitJob:
+    """One DE fit, described completely by plain data.
+
+    Attributes
+    ----------
+    key : unique, deterministic name of the fit (``"baseline/linear/s0"``); a store's run key.
+    model : registry name (``"linear"``, ``"linear+cubic_stiffness"``).
+    param_names : the model's parameter order.
+    lower, upper : (P,) search box over every parameter (only the free entries are used).
+    free : (P,) boolean mask of the parameters DE searches.
+    fixed : (P,) values of the parameters that are not free (free entries ignored).
+    experiments : labels of the experiments whose eq. 8 costs are summed.
+    pop_size, generations, F, CR, strategy : DE settings (:func:`pipeline.de.differential_evolution`).
+    seed : entropy of the job's ``numpy.random.SeedSequence`` (see :func:`job_seed`).
+    init : optional (pop_size, n_free) starting population over the free parameters.
+    substeps : RK4 steps per sample.
+    hold : input hold between samples, ``"zoh"`` or ``"linear"`` (:mod:`pipeline.models.base`).
+    """
+
+    key: str
+    model: str
+    param_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    free: np.ndarray
+    fixed: np.ndarray
+    experiments: tuple[str, ...]
+    pop_size: int = 30
+    generations: int = 100
+    F: float = 0.5
+    CR: float = 0.9
+    strategy: str = "rand1bin"
+    seed: int | tuple[int, ...] = 0
+    init: np.ndarray | None = None
+    substeps: int = 1
+    hold: str = "zoh"
+
+    def __post_init__(self) -> None:
+        n = len(self.param_names)
+        for name in ("lower", "upper", "fixed"):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (n,):
+                raise ValueError(f"FitJob {self.key!r}: {name} must have shape ({n},); got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        free = np.asarray(self.free, dtype=bool)
+        if free.shape != (n,) or not free.any():
+            raise ValueError(f"FitJob {self.key!r}: free must be a ({n},) mask with a free parameter")
+        object.__setattr__(self, "free", free)
+        names = [p for p, f in zip(self.param_names, free, strict=True) if f]
+        check_bounds(self.lower[free], self.upper[free], names)
+        if not self.experiments:
+            raise ValueError(f"FitJob {self.key!r}: no experiment to fit on")
+        object.__setattr__(self, "experiments", tuple(self.experiments))
+        check_settings(self.pop_size, self.generations, self.F, self.CR, self.strategy)
+        if self.init is not None:
+            init = np.asarray(self.init, dtype=float)
+            if init.shape != (self.pop_size, int(free.sum())):
+                raise ValueError(
+                    f"FitJob {self.key!r}: init must have shape (pop_size, n_free) = "
+                    f"({self.pop_size}, {int(free.sum())}); got {init.shape}"
+                )
+            object.__setattr__(self, "init", init)
+
+    @property
+    def n_free(self) -> int:
+        return int(self.free.sum())
+
+
+@dataclass(eq=False)
+class FitResult:
+    """Outcome of a :class:`FitJob`.
+
+    Attributes
+    ----------
+    key, model, param_names, experiments : copied from the job.
+    best : (P,) full parameter vector of the best member (fixed entries filled in).
+    best_cost : its summed cost (eq. 8 percent summed over the job's experiments, plus penalty).
+    population : (S, P) final population as full vectors; ``costs`` (S,) their costs.
+    history : (G+1,) best cost per generation.
+    n_evals : cost evaluations (members).
+    wall_time : seconds.
+    mse : eq. 8 MSE (percent) of ``best`` on every experiment of the dataset, fitted or not.
+    """
+
+    key: str
+    model: str
+    param_names: tuple[str, ...]
+    experiments: tuple[str, ...]
+    best: np.ndarray
+    best_cost: float
+    population: np.ndarray
+    costs: np.ndarray
+    history: np.ndarray
+    n_evals: int
+    wall_time: float
+    mse: dict[str, float] = field(default_factory=dict)
+
+
+#: runs a batch of independent jobs and returns their results in the same order
+FitFn = Callable[[Sequence[FitJob]], list[FitResult]]
+
+
+def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
+    """Run one job on ``dataset`` (pure: no I/O, all randomness from ``job.seed``).
+
+    Parameters
+    ----------
+    job : the fit.
+    dataset : a validated dataset in the layout of :mod:`pipeline.data`.
+
+    Returns
+    -------
+    FitResult
+    """
+    t0 = time.perf_counter()
+    model = get_model(job.model)
+    if tuple(model.param_names) != tuple(job.param_names):
+        raise ValueError(
+            f"FitJob {job.key!r}: {job.model} has parameters {model.param_names}, not {job.param_names}"
+        )
+    dt = 1.0 / float(dataset.attrs["fs"])
+    records = {lab: (u, y) for lab, u, y in experiment_arrays(dataset)}
+    missing = [lab for lab in job.experiments if lab not in records]
+    if missing:
+        raise ValueError(
+            f"FitJob {job.key!r}: unknown experiment(s) {missing}; the dataset has {list(records)}"
+        )
+    cost = summed_cost(
+        model,
+        [records[lab][0] for lab in job.experiments],
+        [records[lab][1] for lab in job.experiments],
+        dt,
+        substeps=job.substeps,
+        hold=job.hold,
+        full_params=job.fixed,
+        free=job.free,
+    )
+    res = differential_evolution(
+        cost,
+        job.lower[job.free],
+        job.upper[job.free],
+        pop_size=job.pop_size,
+        generations=job.generations,
+        F=job.F,
+        CR=job.CR,
+        rng=np.random.default_rng(np.random.SeedSequence(job.seed)),
+        init=job.init,
+        strategy=job.strategy,
+    )
+    full = np.broadcast_to(job.fixed, (job.pop_size, job.fixed.size)).copy()
+    full[:, job.free] = res.population
+    best = job.fixed.copy()
+    best[job.free] = res.best
+    mse = {
+        lab: float(model.cost(best, u, y, dt, substeps=job.substeps, hold=job.hold))
+        for lab, (u, y) in records.items()
+    }
+    return FitResult(
+        key=job.key,
+        model=model.name,
+        param_names=tuple(job.param_names),
+        experiments=job.experiments,
+        best=best,
+        best_cost=float(res.best_cost),
+        population=full,
+        costs=np.asarray(res.costs, dtype=float),
+        history=np.asarray(res.history.best_cost, dtype=float),
+        n_evals=int(res.n_evals),
+        wall_time=time.perf_counter() - t0,
+        mse=mse,
+    )
+
+
+def fit_local(dataset: xr.Dataset) -> FitFn:
+    """A :data:`FitFn` that runs every job serially in this process with :func:`run_fit`.
+
+    Parameters
+    ----------
+    dataset : the dataset every job refers to (by experiment label).
+
+    Returns
+    -------
+    ``fit(jobs) -> [FitResult, ...]``, results in the order of ``jobs``.
+    """
+
+    def fit(jobs: Sequence[FitJob]) -> list[FitResult]:
+        return [run_fit(job, dataset) for job in jobs]
+
+    return fit

@@ -1,0 +1,210 @@
+"""Preconditions of a diagnosis and the gap arithmetic: noise floor, integrator step, identifiability.
+
+Noise floor
+-----------
+With white measurement noise of variance :math:`\\sigma^2` on the output, no model can do better than
+the eq. 8 floor :math:`100\\, \\sigma^2 / \\mathrm{var}(y)` percent (``var(y)`` of the noisy record; at
+a noise-to-signal ratio ``r`` this is :math:`100 r^2 / (1 + r^2)`, DESIGN.md). The noise variance is
+estimated from the high-frequency end of the spectrum, where the response of an oscillator has
+rolled off: the one-sided Welch density of white noise is :math:`2 \\sigma^2 / f_s`, so
+
+.. math:: \\hat\\sigma^2 = \\frac{f_s}{2}\\, \\mathrm{mean}_{f \\in B}\\, \\hat S(f), \\qquad
+          B = [0.6, 0.95]\\, f_s / 2 ,
+
+taken as the smaller of the estimates from the output and from the baseline residual. Both are
+upper bounds: whatever signal (output) or model error (residual) reaches the band adds to them; the
+residual removes the modelled response, the output avoids model errors that leak to high frequency
+(a friction jump seen in acceleration), and the smaller of two upper bounds is the tighter one.
+It assumes white noise; coloured noise makes the floor wrong (too high or too low).
+
+Integrator step
+---------------
+The baseline is re-simulated at twice the substeps; the eq. 8 difference between the two (percent)
+says how much of the gap could be integration error rather than physics.
+
+Identifiability
+---------------
+The sensitivity matrix of the output to the free parameters, by central differences, rows stacked
+over the experiments and weighted ``1 / sqrt(N_e var(y_e))`` so that its Gram matrix is half the
+Gauss-Newton Hessian of the summed eq. 8 cost (over 100), columns scaled by the parameter value
+(sensitivity to a relative change). Its condition number and the weakest direction show parameters
+the data cannot separate; ``(J^T J)^{-1}`` scaled by the residual variance approximates their
+relative standard errors.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import signal
+
+#: the band (fractions of the Nyquist frequency) the noise level is read from
+NOISE_BAND = (0.6, 0.95)
+
+
+def welch(x: np.ndarray, fs: float, *, nperseg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided Welch density (Hann window, 50 % overlap); ``nperseg`` defaults to N / 8, 64 to 512."""
+    n = x.size
+    if nperseg is None:
+        nperseg = int(np.clip(2 ** np.floor(np.log2(max(n // 8, 16))), 64, 512))
+    nperseg = min(nperseg, n)
+    return signal.welch(x, fs=fs, nperseg=nperseg, detrend="constant")
+
+
+def noise_variance(x: np.ndarray, fs: float, *, band: tuple[float, float] = NOISE_BAND) -> float:
+    """White-noise variance read from the mean density of ``x`` in ``band`` (fractions of Nyquist)."""
+    f, p = welch(np.asarray(x, float), fs)
+    nyq = fs / 2.0
+    sel = (f >= band[0] * nyq) & (f <= band[1] * nyq)
+    if not sel.any():
+        raise ValueError(f"no spectral line in the noise band {band} of Nyquist; the record is too short")
+    return float(np.mean(p[sel]) * fs / 2.0)
+
+
+def noise_floor(
+    output: np.ndarray, residual: np.ndarray | None, fs: float, *, band: tuple[float, float] = NOISE_BAND
+) -> dict[str, float]:
+    """Noise floor of one experiment in eq. 8 units.
+
+    Parameters
+    ----------
+    output : (N,) measured output.
+    residual : (N,) measured minus predicted by a fitted model, or None.
+    fs : sampling rate in Hz.
+    band : the high-frequency band, fractions of the Nyquist frequency.
+
+    Returns
+    -------
+    ``{"sigma2", "floor", "from_output", "from_residual"}``: the noise variance estimate (the
+    smaller of the two upper bounds), the floor ``100 sigma2 / var(output)`` percent, and each
+    estimate as a floor.
+    """
+    y = np.asarray(output, float)
+    var = float(np.var(y))
+    s_out = noise_variance(y, fs, band=band)
+    s_res = noise_variance(residual, fs, band=band) if residual is not None else np.inf
+    sigma2 = min(s_out, s_res)
+    return {
+        "sigma2": sigma2,
+        "floor": 100.0 * sigma2 / var,
+        "from_output": 100.0 * s_out / var,
+        "from_residual": 100.0 * s_res / var if np.isfinite(s_res) else None,
+    }
+
+
+def integrator_check(
+    simulate, params: np.ndarray, records: Sequence[tuple[str, np.ndarray, np.ndarray]], dt: float
+) -> dict[str, object]:
+    """How much the baseline changes at twice the substeps.
+
+    Parameters
+    ----------
+    simulate : ``simulate(params, u, dt, *, substeps)`` of the model.
+    params : the fitted vector.
+    records : ``[(label, u, y), ...]``.
+    dt : sample interval.
+
+    Returns
+    -------
+    ``{"substeps": [1, 2], "change": {label: eq. 8 percent between the two predictions},
+    "mse_change": {label: change of the MSE against the data}, "max_change"}``.
+    """
+    change, mse_change = {}, {}
+    for lab, u, y in records:
+        p1 = simulate(params, u, dt, substeps=1)
+        p2 = simulate(params, u, dt, substeps=2)
+        change[lab] = float(100.0 * np.mean((p1 - p2) ** 2) / np.var(p2))
+        var = np.var(y)
+        mse_change[lab] = float(100.0 * (np.mean((y - p2) ** 2) - np.mean((y - p1) ** 2)) / var)
+    return {
+        "substeps": [1, 2],
+        "change": change,
+        "mse_change": mse_change,
+        "max_change": max(change.values()),
+    }
+
+
+def sensitivity_matrix(
+    simulate,
+    params: np.ndarray,
+    free: np.ndarray,
+    records: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    dt: float,
+    *,
+    rel_step: float = 1e-4,
+    substeps: int = 1,
+) -> np.ndarray:
+    """Weighted output sensitivities ``(sum N_e, n_free)`` to relative changes of the free parameters.
+
+    Row block ``e`` is ``d y_e / d ln p`` times ``1 / sqrt(N_e var(y_e))`` (central differences
+    with step ``rel_step |p|``; ``rel_step`` as an absolute step for a parameter at zero).
+    """
+    params = np.asarray(params, float)
+    idx = np.flatnonzero(np.asarray(free, bool))
+    steps = np.where(params[idx] != 0, rel_step * np.abs(params[idx]), rel_step)
+    pop = np.tile(params, (2 * idx.size, 1))
+    for j, (i, h) in enumerate(zip(idx, steps, strict=True)):
+        pop[2 * j, i] += h
+        pop[2 * j + 1, i] -= h
+    blocks = []
+    for _, u, y in records:
+        out = simulate(pop, u, dt, substeps=substeps)
+        d = (out[0::2] - out[1::2]) / (2.0 * steps[:, None])
+        scale = np.where(params[idx] != 0, np.abs(params[idx]), 1.0)
+        blocks.append((d * scale[:, None]).T / np.sqrt(y.size * np.var(y)))
+    return np.vstack(blocks)
+
+
+def identifiability(
+    simulate,
+    params: np.ndarray,
+    names: Sequence[str],
+    free: np.ndarray,
+    records: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    dt: float,
+    *,
+    residual_mse: float | None = None,
+) -> dict[str, object]:
+    """Condition number and weakest direction of the sensitivity matrix of the free parameters.
+
+    Parameters
+    ----------
+    simulate, params, free, records, dt : as :func:`sensitivity_matrix`.
+    names : all parameter names (the free ones are reported).
+    residual_mse : summed eq. 8 cost of the fit (percent); when given, approximate relative standard
+        errors ``sqrt(diag((J^T J)^-1) s^2)`` with ``s^2 = cost / 100 / (N - P)`` are reported.
+
+    Returns
+    -------
+    ``{"condition_number", "singular_values", "weakest_direction": {name: weight},
+    "relative_std": {name: value} (when residual_mse is given), "identifiable": cond < 1e6}``.
+    """
+    J = sensitivity_matrix(simulate, params, free, records, dt)
+    free_names = [n for n, f in zip(names, np.asarray(free, bool), strict=True) if f]
+    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    out: dict[str, object] = {
+        "condition_number": cond,
+        "singular_values": [float(v) for v in s],
+        "weakest_direction": {n: float(w) for n, w in zip(free_names, vt[-1], strict=True)},
+        "identifiable": bool(cond < 1e6),
+    }
+    if residual_mse is not None and s[-1] > 0:
+        n_rows = J.shape[0]
+        # J rows carry 1/sqrt(N var): the residual variance in the same units is cost/100/(N - P)
+        s2 = residual_mse / 100.0 / max(n_rows - J.shape[1], 1)
+        cov = (vt.T / s**2) @ vt * s2
+        out["relative_std"] = {n: float(np.sqrt(c)) for n, c in zip(free_names, np.diag(cov), strict=True)}
+    return out
+
+
+def shrink(before: float, after: float, floor: float) -> float | None:
+    """``(before - after) / (before - floor)``: the share of the gap above the noise floor closed.
+
+    ``None`` when there is no gap above the floor to close (``before <= floor``).
+    """
+    gap = before - floor
+    if not (np.isfinite(gap) and gap > 0) or not np.isfinite(after):
+        return None
+    return float((before - after) / gap)

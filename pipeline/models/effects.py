@@ -1,0 +1,791 @@
+"""Unmodelled effects as augmentations of a nominal model, for the sim-to-real gap diagnosis.
+
+A model named ``"NOMINAL+EFFECT[+EFFECT...]"`` (for instance ``"linear+cubic_stiffness"``) is the
+nominal model with the effects' terms added. Every effect has one *switch* parameter whose zero
+turns it off exactly, so the nominal model is the augmented one with the effect parameters at zero
+(tested), and the score test of :mod:`pipeline.diagnose.which` is a derivative at zero.
+
+Nominal families (:data:`FAMILIES`)
+-----------------------------------
+``linear``        ``m x'' + c x' + k x = f``, params ``[m, c, k]``, output ``x``.
+``boucwen``       paper eq. 11, params ``[m, c, alpha, beta, A]``, output ``x``.
+``valve_linear``  eq. 18, ``u'' + P1 u' + P2 u = -P3 y''``, params ``[P1, P2, P3]``, base
+                  acceleration in, relative acceleration ``u''`` out; every effect acts on the
+                  relative motion ``u`` and is written per unit mass.
+
+One superset equation serves all three families and every combination of effects: with ``x`` the
+(relative) displacement, ``v = x'``, ``z`` a hysteretic variable, ``s`` the travelled distance and
+``w`` the relative displacement of a second mass,
+
+.. math::
+
+    \\ddot x = g f - c' v - k'(1 - k_d s) x - k_3' x^3 - k_2' x^2 - c_2' v|v|
+               - F_c' \\frac{v}{\\sqrt{v^2 + v_\\epsilon^2}} - b_z z
+               + \\mu (2 \\zeta_2 \\omega_2 \\dot w + \\omega_2^2 w),
+
+    \\dot z = a_z (1 - k_d s) v - \\alpha |v| z |z|^{n-1} - \\beta v |z|^n, \\qquad
+    \\dot s = |v|, \\qquad
+    \\ddot w = -(\\ddot x - h f) - 2 \\zeta_2 \\omega_2 \\dot w - \\omega_2^2 w ,
+
+primes meaning "per unit mass" (divided by ``m``; the valve model is per unit mass already). The
+force-driven families have ``g = 1/m``, ``h = 0``; the valve ``g = h = -P3`` (so ``x'' - h f`` is
+the absolute acceleration of the mass). Integration is classical RK4 from a zero state with the
+input held over each sample (zero-order hold, ``hold="zoh"``, the default) or interpolated
+linearly between samples (``hold="linear"``), like the generic models of the package.
+
+Effects (:data:`EFFECTS`; the switch parameter first)
+-----------------------------------------------------
+``coulomb_friction``       ``Fc v / sqrt(v^2 + v_eps^2)``, params ``Fc, v_eps``. A smoothed sign:
+    the algebraic sigmoid rather than ``tanh(v / v_eps)`` because it has the same limits and
+    slope ``1/v_eps`` at zero but compiles to vector instructions (a ``tanh`` call does not, here,
+    without SVML), which keeps the kernel SIMD. ``v_eps`` is a fixed smoothing constant, not a
+    fitted parameter: the diagnosis sets it to 10 % of the smallest experiment's RMS velocity of
+    the baseline fit (:func:`effect_bounds`); smaller values make RK4 at one substep unstable
+    near ``v = 0`` (the smoothed friction acts as a damper ``Fc / v_eps`` there).
+``cubic_stiffness``        ``k3 x^3``.
+``quadratic_stiffness``    ``k2 x^2`` (not ``k2 x |x|``): an asymmetric spring, stiffer on one
+    side (a contact, a preload, a bent guide). Chosen because ``x |x|`` is odd like ``x^3`` and
+    nearly collinear with it under Gaussian motion, so the two could hardly be told apart, while
+    the even ``x^2`` is orthogonal to every odd term and leaves its own fingerprint (even
+    harmonics, a mean offset).
+``quadratic_damping``      ``c2 v |v|``.
+``bw_exponent``            ``n = 2 + dn`` in the Bouc-Wen element (``boucwen`` only).
+``linear_stiffness``       ``k x`` (``boucwen`` only: eq. 11 has no linear spring).
+``stiffness_degradation``  ``k(1 - kd s)`` and ``A(1 - kd s)``, with ``s(t) = int_0^t |v| dt``
+    the travelled distance: stiffness lost in proportion to accumulated travel, a first-order wear
+    or fatigue law (Miner-like, linear in cumulative motion). Travel rather than dissipated
+    energy because it needs no extra parameter (energy needs a damping law to define it) and
+    ``kd`` is then the only one; ``kd`` is the fraction lost per metre (per unit of ``x``).
+    The elastic terms ``k x`` and the hysteretic stiffness ``A`` (``a_z``) degrade, ``k3`` and
+    ``k2`` do not.
+``sensor_delay``           the output read ``tau`` seconds late, ``y_d(t_i) = y(t_i - tau)``
+    by linear interpolation between samples (``y = 0`` for ``t < 0``, the rest state before the
+    input starts, and held at the last sample past the end, for a negative ``tau``); a readout
+    effect.
+``second_mode``            a second mass ``mu m`` on a spring and damper attached to the main
+    mass (a tuned-mass-like appendage), params ``mu2, w2, zeta2``: its relative displacement
+    ``w`` obeys the last equation above and pushes back with ``mu m (2 zeta2 w2 w' + w2^2 w)``.
+    ``mu2 = 0`` decouples it (``w`` is still integrated but feeds nothing back).
+``hysteresis``             a Bouc-Wen element added to a linear nominal (``linear`` and
+    ``valve_linear``), params ``A_h, gamma_h, delta_h``: force ``A_h w_h`` with
+    ``w_h' = v - gamma_h |v| w_h |w_h| - delta_h v w_h^2`` (paper eq. 11 with ``z = A_h w_h``,
+    ``alpha = gamma_h / A_h``, ``beta = delta_h / A_h``, n = 2). Written with ``w_h`` in
+    displacement units so that ``A_h = 0`` turns it off while ``w_h`` stays informative: the
+    derivative at ``A_h = 0`` is the hysteretic loop ``w_h`` itself, not ``x`` (which the
+    paper's form gives, indistinguishable from a change of ``k``). ``1 / sqrt(gamma_h + delta_h)``
+    is the yield displacement.
+
+Speed: the kernel loops over members innermost and vectorises. Measured on the project's 2-core
+machine with 32 members: 6 to 16 ns per member-step, depending on the load of the shared
+machine, for all six states and every effect term, against 40 ns (90 ns loaded) for the two-state
+``linear`` nominal through :func:`pipeline.models._kernels.generic_simulate` and about 250 ns for
+this six-state right-hand side through it. It is compiled with numba's ``error_model="numpy"``:
+with the default Python error model every division carries a zero check that stops LLVM from
+vectorising the loop. Divergence is guarded like the other kernels (a state beyond
+:data:`~pipeline.models._kernels.DIVERGED` or NaN makes the rest of that member's output
+``+inf``). ``bw_exponent`` needs ``|z|^(n-1)``, a ``pow`` call that does not
+vectorise, so models with it use a second, scalar variant of the kernel (about 180 ns per
+member-step loaded).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from pipeline.models import _kernels
+from pipeline.models._kernels import DIVERGED, FASTMATH
+from pipeline.models.base import Model, check_hold, check_params, check_signal, check_step, mse_from_sse
+
+#: the effect vocabulary (DESIGN.md section 2), in the canonical order of augmented model names
+EFFECTS = (
+    "coulomb_friction",
+    "cubic_stiffness",
+    "quadratic_stiffness",
+    "quadratic_damping",
+    "bw_exponent",
+    "linear_stiffness",
+    "stiffness_degradation",
+    "sensor_delay",
+    "second_mode",
+    "hysteresis",
+)
+#: the diagnosis verdicts that are not effects
+VERDICTS = ("none", "unknown")
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One unmodelled effect.
+
+    Attributes
+    ----------
+    name : a name of :data:`EFFECTS`.
+    params : its parameter names, switch first.
+    off : the superset value of each parameter when the effect is absent (switch 0; the others
+        any harmless value: with the switch at zero they change nothing).
+    shape : parameters that set the effect's shape (nuisance parameters: free in a refit,
+        gridded in the score test, see :func:`score_grid`).
+    fixed : constants set from the data and never fitted (``v_eps``).
+    """
+
+    name: str
+    params: tuple[str, ...]
+    off: tuple[float, ...]
+    shape: tuple[str, ...] = ()
+    fixed: tuple[str, ...] = ()
+
+    @property
+    def switch(self) -> str:
+        """The parameter whose zero turns the effect off."""
+        return self.params[0]
+
+
+EFFECT_SPECS: dict[str, Effect] = {
+    e.name: e
+    for e in (
+        Effect("coulomb_friction", ("Fc", "v_eps"), (0.0, 1.0), fixed=("v_eps",)),
+        Effect("cubic_stiffness", ("k3",), (0.0,)),
+        Effect("quadratic_stiffness", ("k2",), (0.0,)),
+        Effect("quadratic_damping", ("c2",), (0.0,)),
+        Effect("bw_exponent", ("dn",), (0.0,)),
+        Effect("linear_stiffness", ("k",), (0.0,)),
+        Effect("stiffness_degradation", ("kd",), (0.0,)),
+        Effect("sensor_delay", ("tau",), (0.0,)),
+        # off: a critically damped 1 rad/s appendage, which stays bounded and feeds nothing back
+        Effect("second_mode", ("mu2", "w2", "zeta2"), (0.0, 1.0, 1.0), shape=("w2", "zeta2")),
+        Effect("hysteresis", ("A_h", "gamma_h", "delta_h"), (0.0, 0.0, 0.0), shape=("gamma_h", "delta_h")),
+    )
+}
+
+
+@dataclass(frozen=True)
+class Family:
+    """A nominal model and the effects it can be augmented with.
+
+    Attributes
+    ----------
+    nominal : registry name of the nominal model.
+    nominal_params : its parameter names (same order as the registered model).
+    effects : the applicable effects, canonical order.
+    input_kind, output_kind : as the nominal model.
+    readout : the kernel's output selector (0 displacement, 6 relative acceleration).
+    """
+
+    nominal: str
+    nominal_params: tuple[str, ...]
+    effects: tuple[str, ...]
+    input_kind: str
+    output_kind: str
+    readout: int
+    superset: tuple[str, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        names = list(self.nominal_params)
+        for e in self.effects:
+            names.extend(EFFECT_SPECS[e].params)
+        object.__setattr__(self, "superset", tuple(names))
+
+    def off_vector(self) -> np.ndarray:
+        """The superset vector with every effect off (nominal entries NaN: they must be given)."""
+        vals = [np.nan] * len(self.nominal_params)
+        for e in self.effects:
+            vals.extend(EFFECT_SPECS[e].off)
+        return np.array(vals)
+
+
+_COMMON = (
+    "coulomb_friction",
+    "cubic_stiffness",
+    "quadratic_stiffness",
+    "quadratic_damping",
+    "stiffness_degradation",
+    "sensor_delay",
+    "second_mode",
+)
+FAMILIES: dict[str, Family] = {
+    f.nominal: f
+    for f in (
+        Family("linear", ("m", "c", "k"), (*_COMMON, "hysteresis"), "force", "displacement", 0),
+        Family(
+            "boucwen",
+            ("m", "c", "alpha", "beta", "A"),
+            tuple(sorted((*_COMMON, "bw_exponent", "linear_stiffness"), key=EFFECTS.index)),
+            "force",
+            "displacement",
+            0,
+        ),
+        Family(
+            "valve_linear",
+            ("P1", "P2", "P3"),
+            (*_COMMON, "hysteresis"),
+            "base_acceleration",
+            "acceleration",
+            6,
+        ),
+    )
+}
+#: names of the kernel's states, for :func:`states`
+STATE_NAMES = ("x", "v", "z", "s", "w", "w_dot")
+#: kernel table rows (see :func:`_table`)
+_ROWS = (
+    "g",
+    "h",
+    "c",
+    "k",
+    "k3",
+    "k2",
+    "c2",
+    "fc",
+    "ve2",
+    "kd",
+    "bz",
+    "az",
+    "alpha",
+    "beta",
+    "n",
+    "mu",
+    "cw",
+    "kw",
+    "tau",
+)
+_R = {name: i for i, name in enumerate(_ROWS)}
+
+
+# --------------------------------------------------------------------------------------------------
+# kernel
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _acc(x, v, z, s, w, wd, f, q, m):
+    # the (relative) acceleration of the main mass: the first superset equation
+    xx = x * x
+    friction = q[7, m] * v / np.sqrt(v * v + q[8, m])
+    return (
+        q[0, m] * f
+        - q[2, m] * v
+        - q[3, m] * (1.0 - q[9, m] * s) * x
+        - (q[4, m] * x + q[5, m]) * xx
+        - q[6, m] * v * abs(v)
+        - friction
+        - q[10, m] * z
+        + q[15, m] * (q[16, m] * wd + q[17, m] * w)
+    )
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _state(x, v, z, s, w, wd, which):
+    if which == 1:
+        return v
+    if which == 2:
+        return z
+    if which == 3:
+        return s
+    if which == 4:
+        return w
+    if which == 5:
+        return wd
+    return x
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _rhs(x, v, z, s, w, wd, f, q, m, general_n):
+    a = _acc(x, v, z, s, w, wd, f, q, m)
+    if general_n:
+        az = abs(z)
+        if az > 0.0:
+            # |z|^(n-1) once; z |z|^(n-1) and |z|^n follow by products (guarded at z = 0 where
+            # 0^(n-1) is inf for n < 1)
+            pw = az ** (q[14, m] - 1.0)
+            dz = q[11, m] * (1.0 - q[9, m] * s) * v - q[12, m] * abs(v) * z * pw - q[13, m] * v * az * pw
+        else:
+            dz = q[11, m] * (1.0 - q[9, m] * s) * v
+    else:
+        # n = 2, written as the paper kernel does: v (A - beta z^2) - alpha z |v z|
+        dz = v * (q[11, m] * (1.0 - q[9, m] * s) - q[13, m] * (z * z)) - q[12, m] * (z * abs(v * z))
+    dwd = -(a - q[1, m] * f) - q[16, m] * wd - q[17, m] * w
+    return v, a, dz, abs(v), wd, dwd
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
+    n_members = q.shape[1]
+    n_samples = u.shape[0]
+    h = dt / substeps
+    hh = 0.5 * h
+    h6 = h / 6.0
+    x = np.zeros(n_members)
+    v = np.zeros(n_members)
+    z = np.zeros(n_members)
+    s = np.zeros(n_members)
+    w = np.zeros(n_members)
+    wd = np.zeros(n_members)
+    for m in range(n_members):
+        dead_at[m] = n_samples
+    for i in range(n_samples):
+        f = u[i]
+        if which == 6:
+            for m in range(n_members):
+                out[i, m] = _acc(x[m], v[m], z[m], s[m], w[m], wd[m], f, q, m)
+        elif which == 0:
+            for m in range(n_members):
+                out[i, m] = x[m]
+        else:
+            for m in range(n_members):
+                out[i, m] = _state(x[m], v[m], z[m], s[m], w[m], wd[m], which)
+        if i == n_samples - 1:
+            break
+        # hold 1: the input interpolated linearly between samples, each RK4 stage at its own time
+        slope = (u[i + 1] - f) / substeps if hold == 1 else 0.0
+        for sub in range(substeps):
+            f0 = f + sub * slope
+            fm = f0 + 0.5 * slope
+            f1 = f0 + slope
+            for m in range(n_members):
+                x0, v0, z0, s0, w0, d0 = x[m], v[m], z[m], s[m], w[m], wd[m]
+                k1 = _rhs(x0, v0, z0, s0, w0, d0, f0, q, m, general_n)
+                k2 = _rhs(
+                    x0 + hh * k1[0],
+                    v0 + hh * k1[1],
+                    z0 + hh * k1[2],
+                    s0 + hh * k1[3],
+                    w0 + hh * k1[4],
+                    d0 + hh * k1[5],
+                    fm,
+                    q,
+                    m,
+                    general_n,
+                )
+                k3 = _rhs(
+                    x0 + hh * k2[0],
+                    v0 + hh * k2[1],
+                    z0 + hh * k2[2],
+                    s0 + hh * k2[3],
+                    w0 + hh * k2[4],
+                    d0 + hh * k2[5],
+                    fm,
+                    q,
+                    m,
+                    general_n,
+                )
+                k4 = _rhs(
+                    x0 + h * k3[0],
+                    v0 + h * k3[1],
+                    z0 + h * k3[2],
+                    s0 + h * k3[3],
+                    w0 + h * k3[4],
+                    d0 + h * k3[5],
+                    f1,
+                    q,
+                    m,
+                    general_n,
+                )
+                x[m] = x0 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+                v[m] = v0 + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+                z[m] = z0 + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+                s[m] = s0 + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+                w[m] = w0 + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+                wd[m] = d0 + h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+        if i % _kernels.CHECK_EVERY == 0 or i == n_samples - 2:
+            for m in range(n_members):
+                # written so that NaN fails the test (NaN compares false)
+                ok = (
+                    abs(x[m]) < DIVERGED
+                    and abs(v[m]) < DIVERGED
+                    and abs(z[m]) < DIVERGED
+                    and abs(s[m]) < DIVERGED
+                    and abs(w[m]) < DIVERGED
+                    and abs(wd[m]) < DIVERGED
+                )
+                if not ok:
+                    if dead_at[m] == n_samples:
+                        # the samples since the previous check may already be garbage
+                        dead_at[m] = max(0, i + 1 - _kernels.CHECK_EVERY)
+                    x[m] = 0.0
+                    v[m] = 0.0
+                    z[m] = 0.0
+                    s[m] = 0.0
+                    w[m] = 0.0
+                    wd[m] = 0.0
+    # the readout effect: y(t_i - tau) by linear interpolation, 0 before the start
+    buf = np.empty(n_samples)
+    for m in range(n_members):
+        d = q[18, m]
+        if d != 0.0:
+            for i in range(n_samples):
+                buf[i] = out[i, m]
+            for i in range(n_samples):
+                pos = i - d
+                if pos < 0.0:
+                    # at rest before the start (the input starts at t = 0)
+                    out[i, m] = 0.0
+                elif pos >= n_samples - 1:
+                    out[i, m] = buf[n_samples - 1]
+                else:
+                    j = int(pos)
+                    a = pos - j
+                    out[i, m] = (1.0 - a) * buf[j] + a * buf[j + 1]
+        for i in range(dead_at[m], n_samples):
+            out[i, m] = np.inf
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def effects_simulate(q, u, dt, substeps, hold, which, out, dead_at):
+    """Superset kernel with n = 2 (vectorised). ``q`` is the (19, S) table, ``out`` (N, S).
+
+    ``hold`` 0 holds the input over each sample, 1 interpolates it linearly; ``which`` selects the
+    output: state 0-5 (:data:`STATE_NAMES`) or 6, the (relative) acceleration.
+    """
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def effects_simulate_general_n(q, u, dt, substeps, hold, which, out, dead_at):
+    """Superset kernel with a free Bouc-Wen exponent (scalar: ``pow`` does not vectorise)."""
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _sse_columns(out, ref, sse):
+    n_samples, n_members = out.shape
+    for m in range(n_members):
+        sse[m] = 0.0
+    for i in range(n_samples):
+        r = ref[i]
+        for m in range(n_members):
+            e = r - out[i, m]
+            sse[m] += e * e
+    for m in range(n_members):
+        if not sse[m] < np.inf:
+            sse[m] = np.inf
+
+
+# --------------------------------------------------------------------------------------------------
+# parameter tables
+
+
+def _table(family: Family, sup: np.ndarray, dt: float) -> np.ndarray:
+    """The kernel table (19, S) from superset parameters ``sup (S, P_sup)``."""
+    col = {name: sup[:, i] for i, name in enumerate(family.superset)}
+    n = sup.shape[0]
+    q = np.zeros((len(_ROWS), n))
+    zero = np.zeros(n)
+    one = np.ones(n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if family.nominal == "valve_linear":
+            minv = one
+            q[_R["g"]] = -col["P3"]
+            q[_R["h"]] = -col["P3"]
+            q[_R["c"]] = col["P1"]
+            q[_R["k"]] = col["P2"]
+        else:
+            minv = 1.0 / col["m"]
+            q[_R["g"]] = minv
+            q[_R["c"]] = col["c"] * minv
+            q[_R["k"]] = (col["k"] if "k" in col else zero) * minv
+        if family.nominal == "boucwen":
+            q[_R["bz"]] = minv
+            q[_R["az"]] = col["A"]
+            q[_R["alpha"]] = col["alpha"]
+            q[_R["beta"]] = col["beta"]
+            q[_R["n"]] = 2.0 + col["dn"]
+        else:
+            q[_R["bz"]] = col["A_h"] * minv
+            q[_R["az"]] = one
+            q[_R["alpha"]] = col["gamma_h"]
+            q[_R["beta"]] = col["delta_h"]
+            q[_R["n"]] = 2.0
+        q[_R["k3"]] = col["k3"] * minv
+        q[_R["k2"]] = col["k2"] * minv
+        q[_R["c2"]] = col["c2"] * minv
+        q[_R["fc"]] = col["Fc"] * minv
+        q[_R["ve2"]] = col["v_eps"] ** 2
+        q[_R["kd"]] = col["kd"]
+        q[_R["mu"]] = col["mu2"]
+        q[_R["cw"]] = 2.0 * col["zeta2"] * col["w2"]
+        q[_R["kw"]] = col["w2"] ** 2
+        q[_R["tau"]] = col["tau"] / dt
+    return q
+
+
+# --------------------------------------------------------------------------------------------------
+# names and models
+
+
+def parse_name(name: str) -> tuple[str, tuple[str, ...]]:
+    """Split ``"nominal+effect+..."`` into the nominal name and the effects in canonical order.
+
+    Raises
+    ------
+    KeyError
+        an unknown nominal family or effect, an effect the family does not take, or a repeat.
+    """
+    parts = [p.strip() for p in str(name).split("+")]
+    nominal, effects = parts[0], parts[1:]
+    if nominal not in FAMILIES:
+        raise KeyError(
+            f"unknown nominal model {nominal!r} in {name!r}; effects augment: {', '.join(FAMILIES)}"
+        )
+    fam = FAMILIES[nominal]
+    for e in effects:
+        if e not in EFFECT_SPECS:
+            raise KeyError(f"unknown effect {e!r} in {name!r}; known effects: {', '.join(EFFECTS)}")
+        if e not in fam.effects:
+            raise KeyError(f"effect {e!r} does not apply to {nominal!r}; it takes: {', '.join(fam.effects)}")
+    if len(set(effects)) != len(effects):
+        raise KeyError(f"an effect is repeated in {name!r}")
+    return nominal, tuple(sorted(effects, key=EFFECTS.index))
+
+
+def canonical_name(nominal: str, effects: tuple[str, ...] | list[str] = ()) -> str:
+    """``"nominal+e1+e2"`` with the effects in the canonical order of :data:`EFFECTS`."""
+    nominal, effects = parse_name("+".join([nominal, *effects]))
+    return "+".join([nominal, *effects])
+
+
+def param_names(nominal: str, effects: tuple[str, ...] | list[str] = ()) -> tuple[str, ...]:
+    """Parameter names of an augmented model: the nominal's, then each effect's."""
+    nominal, effects = parse_name("+".join([nominal, *effects]))
+    names = list(FAMILIES[nominal].nominal_params)
+    for e in effects:
+        names.extend(EFFECT_SPECS[e].params)
+    return tuple(names)
+
+
+class _Augmented:
+    """Callable pieces of one augmented model (kept as a plain class so models pickle by name)."""
+
+    def __init__(self, name: str) -> None:
+        self.nominal, self.effects = parse_name(name)
+        self.family = FAMILIES[self.nominal]
+        self.names = param_names(self.nominal, self.effects)
+        self.index = np.array([self.family.superset.index(p) for p in self.names])
+        self.off = self.family.off_vector()
+        self.kernel = effects_simulate_general_n if "bw_exponent" in self.effects else effects_simulate
+
+    def raw(
+        self, params: np.ndarray, u: np.ndarray, dt: float, substeps: int, hold: str, which: int
+    ) -> tuple[np.ndarray, int, tuple[int, ...]]:
+        """Kernel output (N, S padded), the member count S and the leading shape of ``params``."""
+        flat, lead = check_params(params, len(self.names))
+        u = check_signal("u", u)
+        dt, substeps = check_step(dt, substeps)
+        hold_code = check_hold(hold)
+        n = flat.shape[0]
+        # pad to whole vectors with copies of the last member, sliced away by the callers
+        n_pad = n + (-n % _kernels.LANES)
+        sup = np.broadcast_to(self.off, (n_pad, self.off.size)).copy()
+        sup[:n, self.index] = flat
+        sup[n:, self.index] = flat[-1]
+        q = np.ascontiguousarray(_table(self.family, sup, dt))
+        out = np.empty((u.shape[0], n_pad))
+        dead_at = np.empty(n_pad, dtype=np.int64)
+        self.kernel(q, u, dt, substeps, hold_code, which, out, dead_at)
+        return out, n, lead
+
+    def run(
+        self, params: np.ndarray, u: np.ndarray, dt: float, substeps: int, hold: str, which: int
+    ) -> np.ndarray:
+        out, n, lead = self.raw(params, u, dt, substeps, hold, which)
+        return np.ascontiguousarray(out[:, :n].T).reshape(*lead, out.shape[0])
+
+    def cost(
+        self, params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, substeps: int, hold: str
+    ) -> np.ndarray:
+        ref = check_signal("ref", ref, np.shape(u)[0] if np.ndim(u) == 1 else None)
+        out, n, lead = self.raw(params, u, dt, substeps, hold, self.family.readout)
+        sse = np.empty(out.shape[1])
+        _sse_columns(out, ref, sse)
+        return mse_from_sse(sse[:n], ref).reshape(lead)
+
+
+_CACHE: dict[str, Model] = {}
+
+
+def get_augmented(name: str) -> Model:
+    """The augmented model ``"nominal+effect[+...]"`` (built once per process and cached).
+
+    Parameters
+    ----------
+    name : nominal family name, then one or more effects joined with ``+``, in any order; the
+        returned model carries the canonical name (effects in the order of :data:`EFFECTS`).
+
+    Returns
+    -------
+    Model
+        ``simulate(params, u, dt, *, substeps=1, hold="zoh")`` and
+        ``cost(params, u, ref, dt, *, substeps=1, hold="zoh")`` like every registered model;
+        ``params (..., P)`` in the order of :func:`param_names`.
+    """
+    nominal, effects = parse_name(name)
+    key = "+".join([nominal, *effects])
+    if key in _CACHE:
+        return _CACHE[key]
+    aug = _Augmented(key)
+    readout = aug.family.readout
+
+    def simulate(
+        params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    ) -> np.ndarray:
+        return aug.run(params, u, dt, substeps, hold, readout)
+
+    def cost(
+        params: np.ndarray, u: np.ndarray, ref: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    ) -> np.ndarray:
+        return aug.cost(params, u, ref, dt, substeps, hold)
+
+    simulate.__doc__ = f"Simulate {key}: params (..., {len(aug.names)}) in order {aug.names}."
+    cost.__doc__ = f"Eq. 8 MSE (percent) of {key} against ``ref``; +inf where it diverges."
+    model = Model(key, aug.names, aug.family.input_kind, aug.family.output_kind, simulate, cost)
+    _CACHE[key] = model
+    return model
+
+
+def states(
+    name: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+) -> dict[str, np.ndarray]:
+    """Every state trajectory of an augmented model (or of a bare family name: no effects).
+
+    Parameters
+    ----------
+    name : ``"nominal"`` or ``"nominal+effect..."``; a bare nominal name gives the nominal model
+        through the superset kernel (equal to the registered nominal up to rounding).
+    params : (..., P) in the order of :func:`param_names`.
+    u, dt, substeps, hold : as ``simulate``.
+
+    Returns
+    -------
+    ``{state: (..., N)}`` for the states of :data:`STATE_NAMES` and ``"acc"``, the (relative)
+    acceleration of the main mass; the output delay of ``sensor_delay`` applies to each.
+    """
+    aug = _Augmented(name)
+    return {
+        st: aug.run(params, u, dt, substeps, hold, which) for which, st in enumerate((*STATE_NAMES, "acc"))
+    }
+
+
+def superset_simulate(
+    nominal: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+) -> np.ndarray:
+    """The bare nominal model through the superset kernel: ``params (..., P_nominal)``.
+
+    Used where the diagnosis needs the nominal and its states on one kernel (equal to the
+    registered nominal up to rounding, which :mod:`tests.test_effects` checks).
+    """
+    aug = _Augmented(nominal)
+    return aug.run(params, u, dt, substeps, hold, aug.family.readout)
+
+
+# --------------------------------------------------------------------------------------------------
+# data-scaled bounds and score-test grids
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Scales of the motion that set effect bounds (from the baseline fit's simulated states).
+
+    Attributes
+    ----------
+    x_rms : largest RMS displacement over the experiments.
+    v_rms : largest RMS velocity.
+    v_rms_min : smallest RMS velocity (the smoothing of friction must be small for every record).
+    travel : largest travelled distance ``int |v| dt`` over a whole record.
+    k_ref : the nominal's elastic stiffness (``k``, ``A`` or ``P2``; per unit mass for the valve).
+    m_ref : its mass (1 for the valve).
+    dt : sample interval.
+    """
+
+    x_rms: float
+    v_rms: float
+    v_rms_min: float
+    travel: float
+    k_ref: float
+    m_ref: float
+    dt: float
+
+    @property
+    def omega(self) -> float:
+        """First natural frequency sqrt(k_ref / m_ref), rad/s."""
+        return float(np.sqrt(abs(self.k_ref) / self.m_ref))
+
+
+def nominal_stiffness(nominal: str, params: np.ndarray) -> tuple[float, float]:
+    """``(k_ref, m_ref)`` of a nominal parameter vector: ``(k, m)``, ``(A, m)`` or ``(P2, 1)``."""
+    p = dict(zip(FAMILIES[nominal].nominal_params, np.asarray(params, float), strict=True))
+    if nominal == "linear":
+        return float(p["k"]), float(p["m"])
+    if nominal == "boucwen":
+        return float(p["A"]), float(p["m"])
+    return float(p["P2"]), 1.0
+
+
+def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]:
+    """Search bounds of an effect's parameters from the data scale; fixed constants as (v, v).
+
+    The rule (``X`` = ``x_rms``, ``V`` = ``v_rms``, ``k`` = ``k_ref``, ``m`` = ``m_ref``): every
+    force-like term may reach the nominal's elastic force at one RMS displacement, ``k X``, at
+    the motion's RMS scale, with either sign, so that zero (off) lies inside the box:
+
+    - ``Fc`` in ``+-k X``;  ``c2`` in ``+-k X / V^2``;  ``k`` (linear_stiffness) and ``A_h`` in
+      ``+-k``;  ``k3`` in ``[-0.1, 1] k / X^2`` and ``k2`` in ``+-0.3 k / X``: a softening spring
+      loses its restoring force (and the response escapes) at ``sqrt(k / |k3|)`` or ``k / |k2|``,
+      about 3 X at these limits, so the boxes stop where most members would diverge;
+    - ``kd`` in ``+-0.9 / travel`` (at most 90 % of the stiffness lost, or gained, by the end of
+      the longest travel);  ``tau`` in ``+-10 dt``;  ``dn`` in ``[-1, 2]`` (n from 1 to 4);
+    - ``mu2`` in ``[-0.1, 0.5]``, ``w2`` in ``[0.2, 5] omega`` capped at 60 % of the Nyquist
+      frequency in rad/s (RK4 stays stable), ``zeta2`` in ``[0.005, 0.3]``;
+    - ``gamma_h`` in ``[0.05, 50] / X^2`` and ``delta_h`` in ``+-50 / X^2`` (yield displacements
+      from about X / 7 to 4.5 X);
+    - ``v_eps`` fixed at ``0.1 v_rms_min``.
+    """
+    X, V, k, m = scales.x_rms, scales.v_rms, abs(scales.k_ref), scales.m_ref
+    nyq = 0.6 * np.pi / scales.dt
+    w = scales.omega
+    table: dict[str, dict[str, tuple[float, float]]] = {
+        "coulomb_friction": {"Fc": (-k * X, k * X), "v_eps": (0.1 * scales.v_rms_min,) * 2},
+        "cubic_stiffness": {"k3": (-0.1 * k / X**2, k / X**2)},
+        "quadratic_stiffness": {"k2": (-0.3 * k / X, 0.3 * k / X)},
+        "quadratic_damping": {"c2": (-k * X / V**2, k * X / V**2)},
+        "bw_exponent": {"dn": (-1.0, 2.0)},
+        "linear_stiffness": {"k": (-k, k)},
+        "stiffness_degradation": {"kd": (-0.9 / scales.travel, 0.9 / scales.travel)},
+        "sensor_delay": {"tau": (-10.0 * scales.dt, 10.0 * scales.dt)},
+        "second_mode": {"mu2": (-0.1, 0.5), "w2": (0.2 * w, min(5.0 * w, nyq)), "zeta2": (0.005, 0.3)},
+        "hysteresis": {
+            "A_h": (-k, k),
+            "gamma_h": (0.05 / X**2, 50.0 / X**2),
+            "delta_h": (-50.0 / X**2, 50.0 / X**2),
+        },
+    }
+    del m  # the mass enters through k_ref and omega only
+    return table[effect]
+
+
+def score_grid(effect: str, scales: Scales) -> list[dict[str, float]]:
+    """Values of the shape (nuisance) parameters at which the score test is evaluated.
+
+    With the switch at zero the shape parameters are not identified (Davies' problem), so the
+    test is run at each grid point and the largest statistic kept, its p-value multiplied by
+    the grid size (Bonferroni).
+
+    - ``second_mode``: ``w2`` on 48 log-spaced points over its bounds (0.2 to 5 times the first
+      natural frequency, 7 % apart: a lightly damped mode is only seen by a test frequency within
+      about its half-power bandwidth, so a coarse grid misses it) and ``zeta2`` at 0.02 and 0.08.
+    - ``hysteresis``: yield displacement ``x_y`` at 0.3, 0.6, 1, 1.7 and 3 RMS displacements, with
+      ``gamma_h + delta_h = 1 / x_y^2`` split evenly or 80/20 (fuller or thinner loops).
+    - every other effect: one point (its fixed constants only).
+    """
+    b = effect_bounds(effect, scales)
+    fixed = {p: b[p][0] for p in EFFECT_SPECS[effect].fixed}
+    if effect == "second_mode":
+        lo, hi = b["w2"]
+        return [{"w2": float(w), "zeta2": z} for z in (0.02, 0.08) for w in np.geomspace(lo, hi, 48)]
+    if effect == "hysteresis":
+        return [
+            {"gamma_h": g / (r * scales.x_rms) ** 2, "delta_h": (1.0 - g) / (r * scales.x_rms) ** 2}
+            for r in (0.3, 0.6, 1.0, 1.7, 3.0)
+            for g in (0.5, 0.8)
+        ]
+    return [fixed]
