@@ -1,0 +1,15 @@
+# @package _global_
+# Sim-to-real gap diagnosis of a dataset against a nominal model:
+#   python -m pipeline +sweep=diagnose data.path=FILE model=NAME diagnose.heldout=LABEL
+# Writes diagnosis.json, report.md with figures, and every DE fit to results.zarr.
+sweep:
+  name: diagnose
+diagnose:
+  heldout: null
+  seeds: 4
+  generations: 150
+  refit_generations: 80
+  where_generations: 40
+  top_k: 3
+  max_effects: 2
+  candidates: null
