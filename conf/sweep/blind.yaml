@@ -8,10 +8,10 @@ sweep:
   name: blind
 diagnose:
   heldout: high
-  seeds: 3
-  generations: 100
-  refit_generations: 60
-  where_generations: 30
+  seeds: 4
+  generations: 150
+  refit_generations: 80
+  where_generations: 40
   top_k: 3
   max_effects: 2
   candidates: null
