@@ -186,8 +186,11 @@ class StoreFitter:
 
 
 def _diagnose_kwargs(app: AppConfig) -> dict:
-    d = app.diagnose
+    d, m = app.diagnose, app.model
     return dict(
+        # the nominal box and fixed parameters from conf/model/NAME.yaml and its command-line overrides
+        bounds={p: (lo, hi) for p, lo, hi in zip(m.param_names, m.lower, m.upper, strict=True)},
+        fixed={p: ref for p, ref, free in zip(m.param_names, m.reference, m.free, strict=True) if not free},
         seeds=d.seeds,
         pop_size=app.de.pop_size,
         generations=d.generations,
