@@ -5,9 +5,10 @@ variable ``PIPELINE_SHARED_DATA``, else the ``shared/data`` folder beside the re
 takes its data set's folder (default: ``shared_data_root() / NAME``) and returns a validated
 :class:`xarray.Dataset`.
 
-Command line: ``python -m pipeline.loaders NAME OUT [--root DIR]`` writes data set ``NAME`` (one of
-:data:`LOADERS`) to ``OUT`` (``.zarr``, ``.nc`` or ``.csv``), for ``python -m pipeline +sweep=identify
-data.path=OUT``.
+Command line: ``python -m pipeline.loaders NAME OUT [--root DIR] [--segment EXP:START:STOP ...]``
+writes data set ``NAME`` (one of :data:`LOADERS`) to ``OUT`` (``.zarr``, ``.nc`` or ``.csv``), for
+``python -m pipeline +sweep=identify data.path=OUT``; each ``--segment`` adds the experiment
+``EXP_START_STOP``, samples ``[START, STOP)`` of ``EXP`` (:func:`cut_segment`).
 """
 
 import argparse
@@ -225,6 +226,76 @@ def mr_damper_keio(root: str | Path | None = None) -> xr.Dataset:
     return ds.assign_coords(start_index=("experiment", np.array([0, n_est])))
 
 
+def cut_segment(
+    ds: xr.Dataset, experiment: str, start: int, stop: int, *, name: str | None = None
+) -> xr.Dataset:
+    """``ds`` with one more experiment: samples ``[start, stop)`` of ``experiment``, re-timed from 0.
+
+    For fitting on part of a long record (the Bouc-Wen benchmark's 153 000-sample sine sweep, whose
+    resonance lies past sample 90 000). The model starts from rest at the segment's first sample
+    while the recorded system was moving there, so the fit sees a start-up transient: choose a
+    segment that starts at the record's start where that matters.
+
+    Parameters
+    ----------
+    ds : a dataset in the layout.
+    experiment : the experiment to cut from.
+    start, stop : 0-based half-open sample range within that experiment, ``0 <= start``,
+        ``start + 2 <= stop <= n_samples``.
+    name : the new experiment's label (default ``f"{experiment}_{start}_{stop}"``).
+
+    Returns
+    -------
+    A validated dataset: the experiments of ``ds`` followed by the segment. Coordinates along
+    ``experiment`` are carried over from the parent, ``start_index`` offset by ``start`` (added,
+    zero for the other experiments, when ``ds`` has none); the attribute ``segments`` records
+    ``label=parent[start:stop]`` for every cut.
+    """
+    arrays = {lab: (u, y) for lab, u, y in data.experiment_arrays(ds)}
+    if experiment not in arrays:
+        raise ValueError(f"unknown experiment {experiment!r}; the dataset has {', '.join(map(repr, arrays))}")
+    for key, value in (("start", start), ("stop", stop)):
+        if isinstance(value, bool) or int(value) != value:
+            raise ValueError(f"segment {key} must be an integer; got {value!r}")
+    start, stop = int(start), int(stop)
+    n = arrays[experiment][0].size
+    if not (0 <= start and start + 2 <= stop <= n):
+        raise ValueError(
+            f"segment [{start}, {stop}) of experiment {experiment!r} must satisfy 0 <= start, "
+            f"start + 2 <= stop <= n_samples = {n}"
+        )
+    label = f"{experiment}_{start}_{stop}" if name is None else str(name)
+    if label in arrays:
+        raise ValueError(f"experiment {label!r} exists already; give the segment another name")
+    u, y = arrays[experiment]
+    arrays[label] = (u[start:stop].copy(), y[start:stop].copy())
+    attrs = dict(ds.attrs)
+    for key in ("fs", "input_kind", "output_kind"):
+        attrs.pop(key)
+    cut = f"{label}={experiment}[{start}:{stop}]"
+    attrs["segments"] = f"{attrs['segments']}; {cut}" if attrs.get("segments") else cut
+    out = data.make_dataset(
+        {lab: a[0] for lab, a in arrays.items()},
+        {lab: a[1] for lab, a in arrays.items()},
+        ds.attrs["fs"],
+        ds.attrs["input_kind"],
+        ds.attrs["output_kind"],
+        attrs=attrs,
+    )
+    parent = list(map(str, ds["experiment"].values)).index(experiment)
+    coords = {}
+    for c, var in ds.coords.items():
+        if c in ("experiment", "n_samples") or var.dims != ("experiment",):
+            continue
+        values = var.values
+        extra = values[parent] + start if c == "start_index" else values[parent]
+        coords[c] = ("experiment", np.append(values, extra))
+    if "start_index" not in coords:
+        zeros = np.zeros(ds.sizes["experiment"], dtype=np.int64)
+        coords["start_index"] = ("experiment", np.append(zeros, start))
+    return data.validate(out.assign_coords(coords))
+
+
 #: data set name (also its folder under the shared data root) -> loader
 LOADERS: dict[str, Callable[..., xr.Dataset]] = {
     "silverbox": silverbox,
@@ -233,8 +304,23 @@ LOADERS: dict[str, Callable[..., xr.Dataset]] = {
 }
 
 
+def _parse_segment(text: str) -> tuple[str, int, int]:
+    """``"EXP:START:STOP"`` -> ``(EXP, START, STOP)``."""
+    experiment, _, rest = text.rpartition(":")
+    experiment, _, start = experiment.rpartition(":")
+    try:
+        if not experiment:
+            raise ValueError
+        return experiment, int(start), int(rest)
+    except ValueError:
+        raise ValueError(
+            f"--segment {text!r}: expected EXPERIMENT:START:STOP with integer START and STOP"
+        ) from None
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pipeline.loaders NAME OUT [--root DIR]``: write a data set in the layout."""
+    """``python -m pipeline.loaders NAME OUT [--root DIR] [--segment EXP:START:STOP ...]``: write a
+    data set in the layout, with the segments asked for as extra experiments."""
     parser = argparse.ArgumentParser(
         prog="python -m pipeline.loaders",
         description="Write a shared data set in the pipeline's dataset layout (.zarr, .nc or .csv).",
@@ -247,11 +333,21 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help=f"the data set's folder (default: ${ENV_VAR}/NAME or shared/data/NAME beside the repository)",
     )
+    parser.add_argument(
+        "--segment",
+        action="append",
+        default=[],
+        metavar="EXP:START:STOP",
+        help="add experiment EXP_START_STOP: samples [START, STOP) of experiment EXP (repeatable)",
+    )
     args = parser.parse_args(argv)
     try:
         # checked before loading so that a typo does not cost a full read
         data.check_extension(args.out)
+        segments = [_parse_segment(text) for text in args.segment]
         ds = LOADERS[args.name](args.root)
+        for experiment, start, stop in segments:
+            ds = cut_segment(ds, experiment, start, stop)
         path = data.save(ds, args.out)
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)

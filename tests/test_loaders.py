@@ -111,3 +111,49 @@ def test_command_line_writes_a_loadable_dataset(tmp_path):
     assert "wrote mr_damper_keio" in done.stdout and "data.input_kind=velocity" in done.stdout
     csv = data.load(out, input_kind="velocity", output_kind="force")
     assert list(csv["n_samples"].values) == [2000, 1499]
+
+
+def test_cut_segment():
+    rng = np.random.default_rng(0)
+    u, y = rng.normal(size=50), rng.normal(size=50)
+    ds = data.make_dataset({"a": u, "b": u[:20]}, {"a": y, "b": y[:20]}, 10.0, "force", "displacement")
+    out = loaders.cut_segment(ds, "a", 5, 30)
+    assert list(out["experiment"].values) == ["a", "b", "a_5_30"]
+    assert list(out["n_samples"].values) == [50, 20, 25]
+    assert list(out["start_index"].values) == [0, 0, 5]
+    (_, us, ys), (_, ua, _) = data.experiment_arrays(out, ["a_5_30", "a"])
+    assert np.array_equal(us, u[5:30]) and np.array_equal(ys, y[5:30]) and np.array_equal(ua, u)
+    assert out.attrs["segments"] == "a_5_30=a[5:30]" and out.attrs["fs"] == 10.0
+    # a second cut, of a dataset whose experiments carry their start in the record already
+    again = loaders.cut_segment(out, "a_5_30", 10, 12, name="tiny")
+    assert list(again["start_index"].values) == [0, 0, 5, 15]
+    assert again.attrs["segments"] == "a_5_30=a[5:30]; tiny=a_5_30[10:12]"
+    for args, match in (
+        (("c", 0, 10), "unknown experiment 'c'"),
+        (("b", 0, 21), r"n_samples = 20"),
+        (("b", 5, 6), r"start \+ 2 <= stop"),
+        (("a", -1, 10), "0 <= start"),
+        (("a", 0, 2.5), "must be an integer"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            loaders.cut_segment(ds, *args)
+    with pytest.raises(ValueError, match="exists already"):
+        loaders.cut_segment(out, "a", 5, 30)
+
+
+def test_command_line_segment(tmp_path, capsys):
+    source = folder("boucwen_benchmark")
+    out = tmp_path / "bw.zarr"
+    args = ["boucwen_benchmark", str(out), "--root", str(source)]
+    assert loaders.main([*args, "--segment", "sinesweep:100:400"]) == 0
+    assert "sinesweep_100_400 300" in capsys.readouterr().out
+    back = data.load(out)
+    full = loaders.boucwen_benchmark(source)
+    ((_, u, y),) = data.experiment_arrays(back, "sinesweep_100_400")
+    ((_, u_sw, y_sw),) = data.experiment_arrays(full, "sinesweep")
+    assert np.array_equal(u, u_sw[100:400]) and np.array_equal(y, y_sw[100:400])
+    assert list(back["start_index"].values) == [0, 0, 100]
+    for bad in ("sinesweep:100", "sinesweep:a:400", ":1:400"):
+        assert loaders.main([*args, "--segment", bad]) == 2
+    assert "expected EXPERIMENT:START:STOP" in capsys.readouterr().err
+    assert loaders.main([*args, "--segment", "x:0:10"]) == 2
