@@ -44,6 +44,8 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray, names: Sequence[str] | No
 def penalty(params: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Eq. 10 penalty of every member of ``params (..., D)``; zero inside the box."""
     p = np.asarray(params, dtype=float)
+    if np.all((p >= lower) & (p <= upper)):  # the usual case once DE has settled: nothing to add
+        return np.zeros(p.shape[:-1])
     width = upper - lower
     lo_scale = np.where(lower != 0, np.abs(lower), width)
     hi_scale = np.where(upper != 0, np.abs(upper), width)
@@ -81,6 +83,8 @@ def summed_cost(
     if len(inputs) != len(references) or not inputs:
         raise ValueError(f"need one reference per input; got {len(inputs)} inputs, {len(references)} refs")
     pairs = [(np.asarray(u, float), np.asarray(r, float)) for u, r in zip(inputs, references, strict=True)]
+    if free is not None and np.all(free):
+        free = None  # every parameter searched: no full vectors to assemble
     if free is not None:
         free = np.asarray(free, dtype=bool)
         base = np.asarray(full_params, dtype=float)

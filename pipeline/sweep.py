@@ -395,7 +395,6 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
         log.info("resuming %s: %d of %d runs already done", store.path, n_done, n_total)
     failures = []
     write_time = 0.0
-    start = time.perf_counter()
     with (
         executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex,
         tqdm(
@@ -410,6 +409,7 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
     ):
         if getattr(ex, "dashboard_link", None):
             print(f"Dask dashboard: {ex.dashboard_link}", flush=True)
+        start = time.perf_counter()  # from dispatch: the cluster's start-up is not the sweep's work
         for stage in stages:
             specs = stage.specs
             todo_idx = [index_of[s.key] for s in specs if status[index_of[s.key]] != STATUS_DONE]
@@ -429,7 +429,7 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
                 store.write_runs([(index, result) for index, result, err in batch if err is None])
                 write_time += time.perf_counter() - t0
                 bar.update(len(batch))
-    elapsed = time.perf_counter() - start
+        elapsed = time.perf_counter() - start  # before the cluster's shutdown
     stats.update(runs=n_total - n_done, elapsed=elapsed, write_time=write_time)
     log.info(
         "%d runs in %.1f s (%.1f %% of it writing the store)",
