@@ -18,9 +18,9 @@ import numpy as np
 import xarray as xr
 
 from pipeline.cluster import executor
-from pipeline.config import AppConfig, ConfigError, DEConfig
+from pipeline.config import AppConfig, ConfigError
 from pipeline.data import experiment_arrays
-from pipeline.diagnose.fitting import FitJob, FitResult
+from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
 from pipeline.models import effects
 from pipeline.runner import RunSpec, run_one
 from pipeline.schema import DATA_VARIABLES, STATUS_DONE, VARIABLES
@@ -79,31 +79,7 @@ class StoreFitter:
         self.n_fits = 0
 
     def _spec(self, job: FitJob) -> RunSpec:
-        init = None
-        if job.init is not None:  # the job's start is over its free parameters; a spec's is full
-            init = np.broadcast_to(job.fixed, (job.pop_size, job.fixed.size)).copy()
-            init[:, job.free] = job.init
-        de = DEConfig(
-            pop_size=job.pop_size, generations=job.generations, F=job.F, CR=job.CR, strategy=job.strategy
-        )
-        return RunSpec(
-            key=self.prefix + job.key,
-            study="diagnose",
-            model=job.model,
-            param_names=tuple(job.param_names),
-            true_params=tuple(job.fixed),
-            lower=tuple(job.lower),
-            upper=tuple(job.upper),
-            free=tuple(bool(f) for f in job.free),
-            data=replace(self.data, substeps=job.substeps),
-            de=de,
-            root_seed=self.app.seed,
-            noise_kind="measured",
-            records=self.records,
-            fit_on=job.experiments,
-            experiment="+".join(job.experiments),
-            init=init,
-        )
+        return run_spec(job, self.records, self.data, root_seed=self.app.seed, key=self.prefix + job.key)
 
     def _coords(self, specs: list[RunSpec]) -> dict[str, list]:
         return {
@@ -163,26 +139,9 @@ class StoreFitter:
             self.store.write_runs([(i, result) for i, result, _ in batch])
         self.n_fits += len(todo)
         stored = xr.open_zarr(self.path, consolidated=False)
-        return [self._result(stored.isel(run=index[s.key]), j) for s, j in zip(specs, jobs, strict=True)]
-
-    @staticmethod
-    def _result(run: xr.Dataset, job: FitJob) -> FitResult:
-        run = run.sel(param=list(job.param_names)).load()
-        history = run.best_cost.values[: job.generations + 1]  # the store pads shorter histories
-        return FitResult(
-            key=job.key,
-            model=job.model,
-            param_names=tuple(job.param_names),
-            experiments=job.experiments,
-            best=run.best_params.isel(generation=job.generations).values,
-            best_cost=float(history[-1]),
-            population=run.final_population.values[: job.pop_size],
-            costs=run.final_costs.values[: job.pop_size],
-            history=history,
-            n_evals=int(run.n_evals),
-            wall_time=float(run.wall_time),
-            mse={str(e): float(v) for e, v in zip(run.experiment.values, run.mse.values, strict=True)},
-        )
+        return [
+            result_from_run(stored.isel(run=index[s.key]).load(), j) for s, j in zip(specs, jobs, strict=True)
+        ]
 
 
 def _diagnose_kwargs(app: AppConfig) -> dict:

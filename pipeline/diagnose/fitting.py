@@ -13,18 +13,19 @@ Each fit minimises the eq. 8 MSE summed over the job's experiments
 
 from __future__ import annotations
 
-import time
 import zlib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import xarray as xr
 
+from pipeline.config import DataConfig, DEConfig
 from pipeline.data import experiment_arrays
-from pipeline.de import check_settings, differential_evolution
+from pipeline.de import check_settings
 from pipeline.models import get_model
-from pipeline.objective import check_bounds, summed_cost
+from pipeline.objective import check_bounds
+from pipeline.runner import RunSpec, run_one
 
 
 def job_seed(seed: int, key: str) -> tuple[int, int]:
@@ -138,8 +139,78 @@ class FitResult:
 FitFn = Callable[[Sequence[FitJob]], list[FitResult]]
 
 
+def run_spec(
+    job: FitJob, records, data: DataConfig, *, root_seed: int = 0, key: str | None = None
+) -> RunSpec:
+    """The :class:`pipeline.runner.RunSpec` of a job: :func:`pipeline.runner.run_one` is the one DE
+    path of the package, for the diagnosis as for every sweep.
+
+    Parameters
+    ----------
+    job : the fit.
+    records : every experiment of the dataset as ``(label, input, output)``.
+    data : sampling settings (``fs``); the job's substeps and input hold override it.
+    root_seed : the root of the run's generators; with ``key`` (the job's key by default) it fixes DE.
+    """
+    labels = [r[0] for r in records]
+    missing = [lab for lab in job.experiments if lab not in labels]
+    if missing:
+        raise ValueError(f"FitJob {job.key!r}: unknown experiment(s) {missing}; the dataset has {labels}")
+    model = get_model(job.model)
+    if tuple(model.param_names) != tuple(job.param_names):
+        raise ValueError(
+            f"FitJob {job.key!r}: {job.model} has parameters {model.param_names}, not {job.param_names}"
+        )
+    init = None
+    if job.init is not None:  # a job's start is over its free parameters; a spec's is full
+        init = np.broadcast_to(job.fixed, (job.pop_size, job.fixed.size)).copy()
+        init[:, job.free] = job.init
+    return RunSpec(
+        key=key or job.key,
+        study="diagnose",
+        model=job.model,
+        param_names=tuple(job.param_names),
+        true_params=tuple(job.fixed),
+        lower=tuple(job.lower),
+        upper=tuple(job.upper),
+        free=tuple(bool(f) for f in job.free),
+        data=replace(data, substeps=job.substeps, input_hold=job.hold),
+        de=DEConfig(
+            pop_size=job.pop_size, generations=job.generations, F=job.F, CR=job.CR, strategy=job.strategy
+        ),
+        root_seed=root_seed,
+        noise_kind="measured",
+        records=tuple(records),
+        fit_on=job.experiments,
+        experiment="+".join(job.experiments),
+        init=init,
+    )
+
+
+def result_from_run(run: xr.Dataset, job: FitJob) -> FitResult:
+    """A :class:`FitResult` from one run in the results layout (``run`` selected away), whose
+    ``param``, ``member`` and ``generation`` axes may be padded beyond the job's."""
+    run = run.sel(param=list(job.param_names))
+    history = np.asarray(run.best_cost.values[: job.generations + 1], dtype=float)
+    return FitResult(
+        key=job.key,
+        model=job.model,
+        param_names=tuple(job.param_names),
+        experiments=job.experiments,
+        best=np.asarray(run.best_params.values[job.generations], dtype=float),
+        best_cost=float(history[-1]),
+        population=np.asarray(run.final_population.values[: job.pop_size], dtype=float),
+        costs=np.asarray(run.final_costs.values[: job.pop_size], dtype=float),
+        history=history,
+        n_evals=int(run.n_evals),
+        wall_time=float(run.wall_time),
+        mse={str(e): float(v) for e, v in zip(run.experiment.values, run.mse.values, strict=True)},
+    )
+
+
 def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
-    """Run one job on ``dataset`` (pure: no I/O, all randomness from ``job.seed``).
+    """Run one job on ``dataset`` through :func:`pipeline.runner.run_one` (pure: no I/O; all
+    randomness from the job's seed and key).
 
     Parameters
     ----------
@@ -150,63 +221,11 @@ def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
     -------
     FitResult
     """
-    t0 = time.perf_counter()
-    model = get_model(job.model)
-    if tuple(model.param_names) != tuple(job.param_names):
-        raise ValueError(
-            f"FitJob {job.key!r}: {job.model} has parameters {model.param_names}, not {job.param_names}"
-        )
-    dt = 1.0 / float(dataset.attrs["fs"])
-    records = {lab: (u, y) for lab, u, y in experiment_arrays(dataset)}
-    missing = [lab for lab in job.experiments if lab not in records]
-    if missing:
-        raise ValueError(
-            f"FitJob {job.key!r}: unknown experiment(s) {missing}; the dataset has {list(records)}"
-        )
-    cost = summed_cost(
-        model,
-        [records[lab][0] for lab in job.experiments],
-        [records[lab][1] for lab in job.experiments],
-        dt,
-        substeps=job.substeps,
-        hold=job.hold,
-        full_params=job.fixed,
-        free=job.free,
-    )
-    res = differential_evolution(
-        cost,
-        job.lower[job.free],
-        job.upper[job.free],
-        pop_size=job.pop_size,
-        generations=job.generations,
-        F=job.F,
-        CR=job.CR,
-        rng=np.random.default_rng(np.random.SeedSequence(job.seed)),
-        init=job.init,
-        strategy=job.strategy,
-    )
-    full = np.broadcast_to(job.fixed, (job.pop_size, job.fixed.size)).copy()
-    full[:, job.free] = res.population
-    best = job.fixed.copy()
-    best[job.free] = res.best
-    mse = {
-        lab: float(model.cost(best, u, y, dt, substeps=job.substeps, hold=job.hold))
-        for lab, (u, y) in records.items()
-    }
-    return FitResult(
-        key=job.key,
-        model=model.name,
-        param_names=tuple(job.param_names),
-        experiments=job.experiments,
-        best=best,
-        best_cost=float(res.best_cost),
-        population=full,
-        costs=np.asarray(res.costs, dtype=float),
-        history=np.asarray(res.history.best_cost, dtype=float),
-        n_evals=int(res.n_evals),
-        wall_time=time.perf_counter() - t0,
-        mse=mse,
-    )
+    records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
+    data = DataConfig(kind="file", fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
+    seed = job.seed[0] if isinstance(job.seed, tuple) else int(job.seed)  # the key supplies the rest
+    run = run_one(run_spec(job, records, data, root_seed=seed))
+    return result_from_run(run.isel(run=0).assign_coords(experiment=[r[0] for r in records]), job)
 
 
 def fit_local(dataset: xr.Dataset) -> FitFn:
