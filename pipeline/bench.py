@@ -127,19 +127,8 @@ def line(label: str, value: str, note: str = "") -> None:
 # -- machine -----------------------------------------------------------------------------------
 
 
-def cpu_flags() -> set[str]:
-    """SIMD flags of the first CPU in /proc/cpuinfo (empty off Linux)."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for row in fh:
-                if row.startswith("flags"):
-                    return set(row.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
-
-
 def cpu_field(name: str) -> str:
+    """The first /proc/cpuinfo entry ``name`` ("?" off Linux)."""
     try:
         with open("/proc/cpuinfo") as fh:
             for row in fh:
@@ -148,6 +137,12 @@ def cpu_field(name: str) -> str:
     except OSError:
         pass
     return "?"
+
+
+def cpu_flags() -> set[str]:
+    """SIMD flags of the first CPU in /proc/cpuinfo (empty off Linux)."""
+    flags = cpu_field("flags")
+    return set() if flags == "?" else set(flags.split())
 
 
 @njit(fastmath=_kernels.FASTMATH)

@@ -5,7 +5,7 @@ so that every bad value is refused, named, before any work is dispatched. Librar
 this layer take these dataclasses or plain keywords, never a ``DictConfig``.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -398,7 +398,3 @@ def compose_app(overrides: list[str] | tuple[str, ...], output_dir: Path) -> App
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=list(overrides))
     return from_hydra(cfg, output_dir=Path(output_dir), overrides=list(overrides))
-
-
-def with_output_dir(app: AppConfig, output_dir: Path) -> AppConfig:
-    return replace(app, output_dir=Path(output_dir))

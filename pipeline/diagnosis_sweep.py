@@ -144,6 +144,14 @@ class StoreFitter:
         ]
 
 
+def _check_nominal(app: AppConfig, what: str) -> None:
+    """Refuse a nominal model the effect library cannot augment, before any work."""
+    if app.model.name not in effects.FAMILIES:
+        raise ConfigError(
+            f"model={app.model.name!r} has no effect library; {what} takes {', '.join(effects.FAMILIES)}"
+        )
+
+
 def _diagnose_kwargs(app: AppConfig) -> dict:
     d, m = app.diagnose, app.model
     return dict(
@@ -177,11 +185,7 @@ def run_diagnose(app: AppConfig) -> dict:
     from pipeline.diagnose.core import diagnose
     from pipeline.diagnose.report import write_report
 
-    if app.model.name not in effects.FAMILIES:
-        raise ConfigError(
-            f"model={app.model.name!r} has no effect library; the diagnosis takes "
-            f"{', '.join(effects.FAMILIES)}"
-        )
+    _check_nominal(app, "the diagnosis")
     try:
         dataset = load_dataset(app)
     except (ValueError, FileNotFoundError) as err:
@@ -222,11 +226,7 @@ def run_blind_study(app: AppConfig) -> dict:
     from pipeline.plots import confusion_figure
     from pipeline.tables import write_table
 
-    if app.model.name not in effects.FAMILIES:
-        raise ConfigError(
-            f"model={app.model.name!r} has no effect library; the blind study takes "
-            f"{', '.join(effects.FAMILIES)}"
-        )
+    _check_nominal(app, "the blind study")
     d = app.diagnose
     app.output_dir.mkdir(parents=True, exist_ok=True)
     kwargs = _diagnose_kwargs(app)

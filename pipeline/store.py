@@ -26,7 +26,7 @@ import xarray as xr
 import zarr.api.asynchronous as zarr_async
 from zarr.core.sync import sync
 
-from pipeline.schema import ALWAYS_RUN_COORDS, RUN_COORDS, STATUS_DONE, STATUS_PENDING, fill_value
+from pipeline.schema import ALWAYS_RUN_COORDS, RUN_COORDS, STATUS_PENDING, fill_value
 
 STORE_FORMAT = "pipeline-results/1"
 ZARR_FORMAT = 2
@@ -218,10 +218,6 @@ class ResultsStore:
     def status(self) -> np.ndarray:
         """The status of every run, read fresh from disk."""
         return xr.open_zarr(self.path, consolidated=False)["status"].values
-
-    def pending(self) -> np.ndarray:
-        """Indices of the runs not yet done."""
-        return np.flatnonzero(self.status() != STATUS_DONE)
 
     def write_runs(self, runs: Sequence[tuple[int, xr.Dataset]]) -> None:
         """Write finished runs, each a dataset with ``run`` of length 1, into their rows; then
