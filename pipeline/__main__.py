@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 
 from pipeline.config import ConfigError, from_hydra
 
-CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONF_DIR = str(Path(__file__).resolve().parent / "conf")
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")

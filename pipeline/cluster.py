@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from pipeline.config import ClusterConfig
+from pipeline.settings import ClusterConfig
 
 log = logging.getLogger(__name__)
 

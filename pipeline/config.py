@@ -5,7 +5,6 @@ so that every bad value is refused, named, before any work is dispatched. Librar
 this layer take these dataclasses or plain keywords, never a ``DictConfig``.
 """
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,141 +15,24 @@ from pipeline.de import check_settings
 from pipeline.models import get_model, model_names
 from pipeline.models.base import HOLDS
 from pipeline.objective import check_bounds
+from pipeline.settings import (
+    AppConfig,
+    ClusterConfig,
+    ConfigError,
+    DataConfig,
+    DEConfig,
+    DiagnoseConfig,
+    FitConfig,
+    ModelConfig,
+    StudyConfig,
+    SweepConfig,
+)
 
 CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
 NOISE_KINDS = ("output", "force_disturbance", "input_noise")
 STUDY_KINDS = ("noise", "ranges", "fits")
 DATA_KINDS = ("simulated", "file", "valve_surrogate")
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot be run; the message names the key and the value."""
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``."""
-
-    name: str
-    param_names: tuple[str, ...]
-    reference: tuple[float, ...]
-    lower: tuple[float, ...]
-    upper: tuple[float, ...]
-    free: tuple[bool, ...]
-
-
-@dataclass(frozen=True)
-class DataConfig:
-    kind: str = "simulated"
-    path: str | None = None
-    n_samples: int = 2500
-    fs: float = 250.0
-    force_rms: float = 9.92
-    seed: int = 0
-    substeps: int = 1
-    #: how the model integrates between input samples: "zoh" (held) or "linear" (interpolated)
-    input_hold: str = "zoh"
-    input_kind: str = "force"
-    output_kind: str = "displacement"
-
-    @property
-    def dt(self) -> float:
-        return 1.0 / self.fs
-
-
-@dataclass(frozen=True)
-class DEConfig:
-    pop_size: int = 30
-    generations: int = 200
-    F: float = 0.5
-    CR: float = 0.9
-    strategy: str = "rand1bin"
-    penalty: bool = True
-
-
-@dataclass(frozen=True)
-class ClusterConfig:
-    kind: str = "local"
-    n_workers: int | None = 2
-    threads_per_worker: int = 1
-    address: str | None = None
-    queue: str | None = None
-    account: str | None = None
-    memory: str = "2GiB"
-    walltime: str = "01:00:00"
-    job_extra_directives: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class StudyConfig:
-    """One study of a sweep: ``noise`` (levels x noise kinds x seeds), ``ranges`` (stages of eq. 13
-    range reduction) or ``fits`` (fits of a measured dataset, each over seeds; ``model`` overrides the
-    sweep's model for this study)."""
-
-    name: str
-    kind: str
-    seeds: int
-    de: DEConfig
-    noise_kinds: tuple[str, ...] = ("output",)
-    levels: tuple[float, ...] = (0.0,)
-    stages: int = 1
-    model: "ModelConfig | None" = None
-    fits: tuple["FitConfig", ...] = ()
-    leave_one_out: bool = False
-    #: named DE settings compared by the study (each over every level and seed); empty: ``de`` only
-    settings: tuple[tuple[str, DEConfig], ...] = ()
-
-
-@dataclass(frozen=True)
-class FitConfig:
-    """One fit of a ``fits`` study (``experiments:`` in YAML): DE on the experiments ``on``
-    (``("all",)`` for every one), and
-    optionally started from the final population of the fit named ``init`` with the same seed (the
-    two-step method of section 8)."""
-
-    name: str
-    on: tuple[str, ...] = ("all",)
-    init: str | None = None
-
-
-@dataclass(frozen=True)
-class SweepConfig:
-    name: str
-    studies: tuple[StudyConfig, ...]
-
-
-@dataclass(frozen=True)
-class DiagnoseConfig:
-    """Settings of ``+sweep=diagnose`` and ``+sweep=blind`` (keywords of
-    :func:`pipeline.diagnose.core.diagnose`; ``datasets`` and ``blind_*`` for the blind study)."""
-
-    heldout: str | None = None
-    seeds: int = 4
-    generations: int = 150
-    refit_generations: int = 80
-    where_generations: int = 40
-    top_k: int = 3
-    max_effects: int = 2
-    candidates: tuple[str, ...] | None = None
-    datasets: int = 40
-    blind_samples: int = 1500
-    blind_nsr: float = 2.0
-    blind_none_fraction: float = 0.2
-
-
-@dataclass(frozen=True)
-class AppConfig:
-    model: ModelConfig
-    data: DataConfig
-    de: DEConfig
-    cluster: ClusterConfig
-    store_name: str = "results.zarr"
-    seed: int = 0
-    sweep: SweepConfig | None = None
-    diagnose: DiagnoseConfig | None = None
-    output_dir: Path = Path(".")
-    resolved: dict[str, Any] = field(default_factory=dict)
+CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 def _model_config(node: DictConfig) -> ModelConfig:

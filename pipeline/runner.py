@@ -12,13 +12,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from pipeline.config import DataConfig, DEConfig
 from pipeline.de import differential_evolution
 from pipeline.models import get_model
 from pipeline.models.base import mse
 from pipeline.noise import scaled_noise
 from pipeline.objective import penalty, summed_cost
 from pipeline.schema import STATUS_DONE
+from pipeline.settings import DataConfig, DEConfig
 from pipeline.signals import gaussian_force
 
 _EXCITATION_TAG = 1

@@ -15,8 +15,8 @@ import pytest
 import xarray as xr
 
 from pipeline.cluster import jobqueue_cluster
-from pipeline.config import ClusterConfig
 from pipeline.schema import STATUS_DONE
+from pipeline.settings import ClusterConfig
 from pipeline.store import StoreError, writer_lock
 from pipeline.sweep import run
 

@@ -20,12 +20,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import xarray as xr
 
-from pipeline.config import DataConfig, DEConfig
 from pipeline.data import experiment_arrays
 from pipeline.de import check_settings
 from pipeline.models import get_model
 from pipeline.objective import check_bounds
 from pipeline.runner import RunSpec, run_one
+from pipeline.settings import DataConfig, DEConfig
 
 
 def job_seed(seed: int, key: str) -> tuple[int, int]:
