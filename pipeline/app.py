@@ -3,7 +3,12 @@
 import json
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import replace
+from functools import partial
+from pathlib import Path
+
+import yaml
 
 from pipeline.config import AppConfig
 from pipeline.results import open_results
@@ -30,15 +35,29 @@ def _print_single(store_path, app: AppConfig, wall: float) -> None:
     )
 
 
-def run_app(app: AppConfig) -> None:
-    """Run what ``app`` describes and report it; every run ends by printing the output folder."""
+def write_provenance(output_dir: Path, resolved: dict, overrides: Sequence[str]) -> None:
+    """``.hydra/config.yaml`` (the resolved config) and ``.hydra/overrides.yaml`` of an accepted command,
+    as Hydra would write them: written by the app, once nothing is left to refuse, so that a refused
+    command never overwrites those of the command that made the folder."""
+    folder = Path(output_dir) / ".hydra"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    (folder / "overrides.yaml").write_text(yaml.safe_dump(list(overrides)))
+
+
+def run_app(app: AppConfig, *, overrides: Sequence[str] = ()) -> None:
+    """Run what ``app`` describes and report it; every run ends by printing the output folder.
+
+    ``overrides`` (the command line) are written with the resolved config to ``.hydra/`` once the
+    command is accepted (store locked, nothing refused), never before."""
     start = time.perf_counter()
+    accept = partial(write_provenance, app.output_dir, app.resolved, overrides)
     if app.sweep is not None and app.sweep.name in ("diagnose", "blind"):
         from pipeline.diagnosis_sweep import run_blind_study, run_diagnose
 
         try:
             if app.sweep.name == "diagnose":
-                result = run_diagnose(app)
+                result = run_diagnose(app, on_accept=accept)
                 print(
                     json.dumps(
                         {k: result[k] for k in ("nominal_model", "heldout", "effect", "gap")},
@@ -47,7 +66,7 @@ def run_app(app: AppConfig) -> None:
                     )
                 )
             else:
-                run_blind_study(app)
+                run_blind_study(app, on_accept=accept)
         except StoreError as err:
             raise UserError(str(err)) from None
         print(f"{app.sweep.name}: done in {time.perf_counter() - start:.1f} s")
@@ -57,7 +76,7 @@ def run_app(app: AppConfig) -> None:
         # one run: starting a cluster would cost more than the run itself
         app = replace(app, cluster=replace(app.cluster, kind="sync"))
     try:
-        store_path = run(app, progress=app.sweep is not None)
+        store_path = run(app, progress=app.sweep is not None, on_accept=accept)
     except StoreError as err:
         raise UserError(str(err)) from None
     if app.sweep is None:

@@ -11,6 +11,7 @@ already done in the store is read back instead of recomputed, so rerunning the c
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -179,9 +180,10 @@ def _max_generations(app: AppConfig) -> int:
     return max(d.generations, d.refit_generations, d.where_generations)
 
 
-def run_diagnose(app: AppConfig) -> dict:
+def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None) -> dict:
     """Diagnose ``data.path`` against ``model`` with ``diagnose.heldout`` held out; write
-    ``diagnosis.json``, ``report.md`` and ``results.zarr`` into the output folder."""
+    ``diagnosis.json``, ``report.md`` and ``results.zarr`` into the output folder. ``on_accept`` is
+    called once the command is accepted and the store locked, before any fit."""
     from pipeline.diagnose.core import diagnose
     from pipeline.diagnose.report import write_report
 
@@ -203,6 +205,8 @@ def run_diagnose(app: AppConfig) -> dict:
     path = app.output_dir / app.store_name
     start = time.perf_counter()
     with writer_lock(path), executor(app.cluster, [app.model.name]) as ex:
+        if on_accept is not None:
+            on_accept()
         fitter = StoreFitter(
             path, app, dataset, ex, generations=_max_generations(app), pop_size=app.de.pop_size
         )
@@ -216,7 +220,7 @@ def run_diagnose(app: AppConfig) -> dict:
     return result
 
 
-def run_blind_study(app: AppConfig) -> dict:
+def run_blind_study(app: AppConfig, *, on_accept: Callable[[], None] | None = None) -> dict:
     """Generate ``diagnose.datasets`` withheld-effect datasets, diagnose each without its label, and
     score the lot: ``blind/`` tables (Markdown, CSV, JSON) and a confusion-matrix figure; each
     dataset's fits in ``datasets/NNN/results.zarr`` beside its ``diagnosis.json``."""
@@ -229,6 +233,8 @@ def run_blind_study(app: AppConfig) -> dict:
     _check_nominal(app, "the blind study")
     d = app.diagnose
     app.output_dir.mkdir(parents=True, exist_ok=True)
+    if on_accept is not None:
+        on_accept()
     kwargs = _diagnose_kwargs(app)
     state = {"i": 0}
     with executor(app.cluster, [app.model.name]) as ex:

@@ -5,18 +5,54 @@ Workers import these (through :mod:`pipeline.runner`); only :mod:`pipeline.confi
 config and validates them.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from pathlib import Path
 from typing import Any
+
+CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
+NOISE_KINDS = ("output", "force_disturbance", "input_noise")
+STUDY_KINDS = ("noise", "ranges", "fits")
+DATA_KINDS = ("simulated", "file", "valve_surrogate")
 
 
 class ConfigError(ValueError):
     """A configuration value that cannot be run; the message names the key and the value."""
 
 
+def checked(
+    default: Any = MISSING,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    one_of: tuple | None = None,
+    what: str | None = None,
+) -> Any:
+    """A dataclass field whose value :func:`pipeline.config.from_hydra` checks, naming the key.
+
+    Every field is type-checked from its annotation; ``checked`` adds bounds (``ge``: >=, ``gt``: >,
+    ``le``: <=) or a set of allowed values (``one_of``). On a tuple field each element is checked.
+    ``what`` names the quantity in the message (e.g. "NSR" gives "NSR must be >= 0").
+    """
+    return field(default=default, metadata={"ge": ge, "gt": gt, "le": le, "one_of": one_of, "what": what})
+
+
+@dataclass(frozen=True)
+class ParamConfig:
+    """One parameter of ``conf/model/NAME.yaml`` (``model.params.NAME``). :class:`ModelConfig` holds one
+    tuple per field of this class, over the model's parameters in order."""
+
+    reference: float
+    lower: float
+    upper: float
+    free: bool = True
+
+
 @dataclass(frozen=True)
 class ModelConfig:
-    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``."""
+    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``.
+
+    Every field after ``param_names`` is the column of one :class:`ParamConfig` field."""
 
     name: str
     param_names: tuple[str, ...]
@@ -28,13 +64,14 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class DataConfig:
-    kind: str = "simulated"
+    kind: str = checked("simulated", one_of=DATA_KINDS)
     path: str | None = None
-    n_samples: int = 2500
-    fs: float = 250.0
-    force_rms: float = 9.92
+    #: the simulated record's length, rate and force RMS (a file brings its own)
+    n_samples: int = checked(2500, ge=10)
+    fs: float = checked(250.0, gt=0)
+    force_rms: float = checked(9.92, gt=0)
     seed: int = 0
-    substeps: int = 1
+    substeps: int = checked(1, ge=1)
     #: how the model integrates between input samples: "zoh" (held) or "linear" (interpolated)
     input_hold: str = "zoh"
     input_kind: str = "force"
@@ -57,9 +94,9 @@ class DEConfig:
 
 @dataclass(frozen=True)
 class ClusterConfig:
-    kind: str = "local"
-    n_workers: int | None = 2
-    threads_per_worker: int = 1
+    kind: str = checked("local", one_of=CLUSTER_KINDS)
+    n_workers: int | None = checked(2, ge=1)
+    threads_per_worker: int = checked(1, ge=1)
     address: str | None = None
     queue: str | None = None
     account: str | None = None
@@ -75,12 +112,13 @@ class StudyConfig:
     sweep's model for this study)."""
 
     name: str
-    kind: str
-    seeds: int
+    kind: str = checked(one_of=STUDY_KINDS)
+    seeds: int = checked(ge=1)
     de: DEConfig
-    noise_kinds: tuple[str, ...] = ("output",)
-    levels: tuple[float, ...] = (0.0,)
-    stages: int = 1
+    noise_kinds: tuple[str, ...] = checked(("output",), one_of=NOISE_KINDS)
+    #: noise-to-signal ratios in percent
+    levels: tuple[float, ...] = checked((0.0,), ge=0, what="NSR")
+    stages: int = checked(1, ge=1)
     model: "ModelConfig | None" = None
     fits: tuple["FitConfig", ...] = ()
     leave_one_out: bool = False
@@ -112,17 +150,17 @@ class DiagnoseConfig:
     :func:`pipeline.diagnose.core.diagnose`; ``datasets`` and ``blind_*`` for the blind study)."""
 
     heldout: str | None = None
-    seeds: int = 4
-    generations: int = 150
-    refit_generations: int = 80
-    where_generations: int = 40
-    top_k: int = 3
-    max_effects: int = 2
+    seeds: int = checked(4, ge=1)
+    generations: int = checked(150, ge=1)
+    refit_generations: int = checked(80, ge=1)
+    where_generations: int = checked(40, ge=1)
+    top_k: int = checked(3, ge=1)
+    max_effects: int = checked(2, ge=0)
     candidates: tuple[str, ...] | None = None
-    datasets: int = 40
-    blind_samples: int = 1500
-    blind_nsr: float = 2.0
-    blind_none_fraction: float = 0.2
+    datasets: int = checked(40, ge=1)
+    blind_samples: int = checked(1500, ge=10)
+    blind_nsr: float = checked(2.0, ge=0, what="NSR")
+    blind_none_fraction: float = checked(0.2, ge=0, le=1)
 
 
 @dataclass(frozen=True)

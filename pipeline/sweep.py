@@ -10,6 +10,7 @@ import logging
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
@@ -364,11 +365,18 @@ def check_models_fit_data(app: AppConfig, dataset: xr.Dataset) -> None:
                 )
 
 
-def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> Path:
+def run(
+    app: AppConfig,
+    *,
+    progress: bool = True,
+    stats: dict | None = None,
+    on_accept: Callable[[], None] | None = None,
+) -> Path:
     """Run (or resume) every stage of ``app``'s sweep into its store; return the store path.
 
     Runs already marked done are not recomputed. A run that raises is logged and left pending,
-    so rerunning the same command retries it.
+    so rerunning the same command retries it. ``on_accept`` is called once the sweep is accepted:
+    the store is locked and open, before any run is dispatched (the app writes its provenance then).
     """
     try:  # everything that can be wrong with the input is found here, before any run is dispatched
         dataset = load_dataset(app)
@@ -383,6 +391,8 @@ def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> 
             store = open_store(app, stages, dataset)
         except ValueError as err:
             raise ConfigError(str(err)) from err
+        if on_accept is not None:
+            on_accept()
         return _dispatch(app, stages, store, progress, {} if stats is None else stats)
 
 

@@ -3,9 +3,7 @@
 # A fixed file instead: `python -m pipeline.surrogate OUT.zarr --seed S`, then `data.path=OUT.zarr`.
 kind: valve_surrogate
 path: null
-n_samples: null
-fs: null
-force_rms: null
+# n_samples, fs, force_rms: those of the surrogate record
 # fixes the surrogate's excitation and noise
 seed: 0
 # RK4 steps per sample for the models. Bouc-Wen members with large P5, P6 make z' stiff: at 1 substep

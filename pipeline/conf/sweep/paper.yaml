@@ -1,8 +1,9 @@
-# @package sweep
+# @package _global_
 # Every simulated study of the paper into one store
 defaults:
   - noise
   - equation_noise
   - ranges
   - _self_
-name: paper
+sweep:
+  name: paper
