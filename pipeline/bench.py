@@ -594,14 +594,16 @@ SECTIONS: dict[str, Callable[[Context], None]] = {
 }
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    """Run the benchmark sections and print their figures.
+def main(argv: Sequence[str] | None = None, prog: str = "python -m pipeline.bench") -> int:
+    """Run the benchmark sections and print their figures (``pipeline bench`` or ``python -m
+    pipeline.bench``).
 
     Parameters
     ----------
     argv : command-line arguments (``sys.argv[1:]`` when None); see ``--help``.
+    prog : the command's name in the usage line.
     """
-    parser = argparse.ArgumentParser(prog="python -m pipeline.bench", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, shorter records (~20 s)")
     parser.add_argument("--repeats", type=int, default=None, help="rounds per figure (default 11, quick 5)")
     parser.add_argument(
@@ -630,7 +632,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(f"\n== {name} ==")
             SECTIONS[name](ctx)
     print(f"\nbench took {time.perf_counter() - t0:.0f} s")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

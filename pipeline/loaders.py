@@ -318,11 +318,12 @@ def _parse_segment(text: str) -> tuple[str, int, int]:
         ) from None
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m pipeline.loaders NAME OUT [--root DIR] [--segment EXP:START:STOP ...]``: write a
-    data set in the layout, with the segments asked for as extra experiments."""
+def main(argv: list[str] | None = None, prog: str = "python -m pipeline.loaders") -> int:
+    """``pipeline loaders NAME OUT [--root DIR] [--segment EXP:START:STOP ...]`` (or ``python -m
+    pipeline.loaders``): write a data set in the layout, with the segments asked for as extra
+    experiments."""
     parser = argparse.ArgumentParser(
-        prog="python -m pipeline.loaders",
+        prog=prog,
         description="Write a shared data set in the pipeline's dataset layout (.zarr, .nc or .csv).",
     )
     parser.add_argument("name", choices=sorted(LOADERS), help="data set")

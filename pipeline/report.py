@@ -1,6 +1,7 @@
 """Tables and figures from an existing store, without recomputing any run.
 
-``python -m pipeline.report OUTPUT_FOLDER`` rebuilds ``tables/`` and ``figures/`` there.
+``pipeline report OUTPUT_FOLDER`` (or ``python -m pipeline.report``) rebuilds ``tables/`` and ``figures/``
+there.
 """
 
 import argparse
@@ -39,8 +40,11 @@ def build_reports(output_dir: Path, *, print_tables: bool = False) -> dict[str, 
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
+def main(argv: list[str] | None = None, prog: str = "python -m pipeline.report") -> int:
+    """``pipeline report DIR [--quiet]`` (or ``python -m pipeline.report``)."""
+    parser = argparse.ArgumentParser(
+        prog=prog, description="Rebuild the tables and figures of an output folder from its store."
+    )
     parser.add_argument("output_dir", type=Path, help="an output folder holding results.zarr")
     parser.add_argument("--quiet", action="store_true", help="do not print the tables")
     args = parser.parse_args(argv)

@@ -363,10 +363,11 @@ def valve_surrogate(
     return data.make_dataset(inputs, outputs, fs, "base_acceleration", "acceleration", attrs=attrs)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m pipeline.surrogate OUT [--seed S] [--fs HZ] [--duration S] [--noise-nsr PCT]``."""
+def main(argv: Sequence[str] | None = None, prog: str = "python -m pipeline.surrogate") -> int:
+    """``pipeline surrogate OUT [--seed S] [--fs HZ] [--duration S] [--noise-nsr PCT]`` (or ``python
+    -m pipeline.surrogate``)."""
     parser = argparse.ArgumentParser(
-        prog="python -m pipeline.surrogate",
+        prog=prog,
         description="Write the two-level surrogate valve data set (low, high) in the dataset layout.",
     )
     parser.add_argument("out", help="output file: .zarr, .nc or .csv")
