@@ -17,7 +17,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from pipeline.config import CONF_DIR, ConfigError, describe, from_hydra, normalise_overrides
+from pipeline.config import CONF_DIR, ConfigError, describe, from_hydra, is_config_error, normalise_overrides
 
 #: ``pipeline NAME ARGS``: the module whose ``main(argv, prog=...)`` runs it
 SUBCOMMANDS = {
@@ -47,16 +47,6 @@ def _remove_if_made(folder: Path) -> None:
         pass
 
 
-def _from_config_layer(err: BaseException) -> bool:
-    """An error raised by Hydra or OmegaConf while composing (not by the app)."""
-    if type(err).__module__.split(".")[0] in ("hydra", "omegaconf"):
-        return True
-    tb = err.__traceback__
-    while tb is not None and tb.tb_next is not None:
-        tb = tb.tb_next
-    return tb is not None and tb.tb_frame.f_globals.get("__name__", "").startswith("omegaconf")
-
-
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")
 def _task(cfg: DictConfig) -> None:
     from pipeline.app import UserError, run_app
@@ -84,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _task()
     except Exception as err:
-        if isinstance(err, ConfigError) or _from_config_layer(err):
+        if is_config_error(err):
             _refuse(describe(err, sys.argv[1:]))
         raise
     return 0

@@ -71,6 +71,7 @@ __all__ = [
     "compose_app",
     "describe",
     "from_hydra",
+    "is_config_error",
     "normalise_overrides",
     "schema_of",
 ]
@@ -575,15 +576,24 @@ def compose(overrides: list[str] | tuple[str, ...]) -> DictConfig:
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    overrides = normalise_overrides(overrides)
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return hydra_compose("config", overrides=normalise_overrides(overrides))
-    except (OmegaConfBaseException, ConfigError) as err:
-        raise ConfigError(describe(err)) from None
-    except Exception as err:  # Hydra's own errors (composition, parsing, a missing config)
-        if type(err).__module__.startswith("hydra"):
-            raise ConfigError(describe(err)) from None
+            return hydra_compose("config", overrides=overrides)
+    except Exception as err:
+        if is_config_error(err):
+            raise ConfigError(describe(err, overrides)) from None
         raise
+
+
+def is_config_error(err: BaseException) -> bool:
+    """Whether ``err`` was raised by Hydra or OmegaConf while composing (a refusal, not a bug)."""
+    if isinstance(err, ConfigError) or type(err).__module__.split(".")[0] in ("hydra", "omegaconf"):
+        return True
+    tb = err.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb is not None and tb.tb_frame.f_globals.get("__name__", "").startswith("omegaconf")
 
 
 def compose_app(overrides: list[str] | tuple[str, ...], output_dir: Path) -> AppConfig:
