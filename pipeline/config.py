@@ -277,6 +277,8 @@ def describe(err: BaseException, overrides: list[str] | tuple[str, ...] = ()) ->
                 return f"{key}={value!r} is not {_TYPE_WORDS[m.group(1)]}"
             if "is not a valid bool" in msg:
                 return f"{key}={value!r} is not a boolean (true or false)"
+            if "is not a ListConfig, list or tuple" in msg:
+                return f"{key}={value!r} is not a list ([A, B, ...])"
             if "Non optional field cannot be assigned None" in msg:
                 return f"{key} cannot be null"
             return f"{key}={value!r}: {msg}"

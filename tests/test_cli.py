@@ -93,6 +93,7 @@ REFUSALS = [
     (["sweep=blind", "diagnose.seeds=0"], "diagnose.seeds must be >= 1; got 0"),
     (["sweep=blind", "diagnose.blind_none_fraction=2"], "diagnose.blind_none_fraction must be <= 1; got 2.0"),
     (["sweep=blind", "diagnose.candidates=[nope]"], None),
+    (["sweep=blind", "diagnose.candidates=3"], "diagnose.candidates=3 is not a list ([A, B, ...])"),
     (["model.params.zz.lower=1"], "model.params.zz is not a setting"),
     (["+model.params.zz.lower=1"], "model.params.zz.lower is not a setting"),
     (["model.params.m.lower=20"], None),  # lower above upper: objective.check_bounds says so
