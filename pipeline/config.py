@@ -30,7 +30,6 @@ from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import (
     ConfigKeyError,
-    InterpolationResolutionError,
     MissingMandatoryValue,
     OmegaConfBaseException,
     ValidationError,
@@ -282,8 +281,6 @@ def describe(err: BaseException, overrides: list[str] | tuple[str, ...] = ()) ->
             if "Non optional field cannot be assigned None" in msg:
                 return f"{key} cannot be null"
             return f"{key}={value!r}: {msg}"
-        if isinstance(e, InterpolationResolutionError):
-            return f"{key}: {msg}"
         return f"{key}: {msg}"
     lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
     return "; ".join(lines[:2]) if lines else type(err).__name__
