@@ -32,14 +32,19 @@ CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
 NOISE_KINDS = ("output", "force_disturbance", "input_noise")
 STUDY_KINDS = ("noise", "ranges", "fits")
 DATA_KINDS = ("simulated", "file", "valve_surrogate")
+#: settings a data file carries itself (left None for data=file unless given)
+_FILE_OWN = ("input_kind", "output_kind", "input_channels")
 CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 def _model_config(node: DictConfig) -> ModelConfig:
     name = node.get("name")
+    module = node.get("module") or ""
     try:
-        model = get_model(name)
-    except KeyError:
+        model = get_model(name, module=module or None)
+    except KeyError as err:
+        if module:
+            raise ConfigError(f"model={name!r} (module {module!r}): {err.args[0]}") from None
         raise ConfigError(f"model={name!r} is not a known model; known: {', '.join(model_names())}") from None
     params = node.get("params") or {}
     unknown = set(params) - set(model.param_names)
@@ -68,7 +73,7 @@ def _model_config(node: DictConfig) -> ModelConfig:
         raise ConfigError(str(err)) from None
     if not any(free):
         raise ConfigError(f"model {name!r}: every parameter is fixed (free: false); nothing to identify")
-    return ModelConfig(name, model.param_names, ref, lo, hi, free)
+    return ModelConfig(name, model.param_names, ref, lo, hi, free, module=str(module))
 
 
 def _de_config(node: Any) -> DEConfig:
@@ -85,8 +90,14 @@ def _data_config(node: DictConfig) -> DataConfig:
     if values.get("path") is not None and values.get("kind") == "simulated":
         values["kind"] = "file"  # `data.path=FILE` alone is enough
     if values["kind"] == "file":
+        # sampling settings come from the file; the kinds stay None unless given (a CSV needs them,
+        # a Zarr or NetCDF file says its own, and a default would contradict it)
         defaults = DataConfig()
-        values = {k: (defaults.__dict__[k] if v is None else v) for k, v in values.items()}
+        values = {
+            k: (defaults.__dict__[k] if v is None and k not in _FILE_OWN else v) for k, v in values.items()
+        }
+    if values.get("input_channels") is not None:
+        values["input_channels"] = tuple(str(c) for c in values["input_channels"])
     data = DataConfig(**values)
     if data.kind not in DATA_KINDS:
         raise ConfigError(f"data.kind={data.kind!r} is not one of {', '.join(DATA_KINDS)}")
@@ -102,6 +113,10 @@ def _data_config(node: DictConfig) -> DataConfig:
         raise ConfigError(f"data.input_hold={data.input_hold!r} is not one of {', '.join(HOLDS)}")
     if int(data.substeps) != data.substeps or data.substeps < 1:
         raise ConfigError(f"data.substeps must be a positive integer; got {data.substeps}")
+    for key, least in (("periods", 1), ("warmup", 0)):
+        value = getattr(data, key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ConfigError(f"data.{key} must be an integer of at least {least}; got {value!r}")
     return data
 
 

@@ -14,7 +14,7 @@ summed over the parameters. A bound of exactly zero cannot scale the excursion; 
 range scales it instead.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -54,6 +54,78 @@ def penalty(params: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndar
     return PENALTY_WEIGHT * np.sum(below + above, axis=-1)
 
 
+class _Unprepared:
+    """A record of a model without the prepared path (the augmented models of
+    :mod:`pipeline.models.effects`): every call validates and simulates through ``model.cost``."""
+
+    def __init__(self, model: Model, u: np.ndarray, ref: np.ndarray, dt: float, substeps: int, hold: str):
+        self.model, self.u, self.ref, self.dt, self.substeps, self.hold = model, u, ref, dt, substeps, hold
+        self.norm = self.ref.shape[0] * float(np.var(self.ref))
+
+    def cost(self, pop: np.ndarray) -> np.ndarray:
+        return self.model.cost(pop, self.u, self.ref, self.dt, substeps=self.substeps, hold=self.hold)
+
+    def residuals(self, pop: np.ndarray) -> np.ndarray:
+        pred = self.model.simulate(pop, self.u, self.dt, substeps=self.substeps, hold=self.hold)
+        return (self.ref - pred) * np.sqrt(100.0 / self.norm)
+
+    def score(self, params: np.ndarray) -> tuple[float, float, float]:
+        value = float(self.cost(np.asarray(params, dtype=float)[None])[0])
+        if not np.isfinite(value):
+            return np.inf, -np.inf, np.inf
+        return (
+            value,
+            float(100.0 * (1.0 - np.sqrt(value / 100.0))),
+            float(np.sqrt(value / 100.0 * self.norm / self.ref.size)),
+        )
+
+
+class SummedCost:
+    """The DE objective: the eq. 8 MSE of each parameter vector summed over prepared records.
+
+    ``cost(pop (S, D_free)) -> (S,)``. Every record was validated and prepared once
+    (:meth:`pipeline.models.base.Family.prepare`); a call only assembles full parameter vectors
+    and runs the kernels.
+
+    Attributes
+    ----------
+    parts : the prepared records (each with ``cost`` and ``residuals``).
+    """
+
+    def __init__(
+        self, parts: Sequence, full_params: np.ndarray | None = None, free: np.ndarray | None = None
+    ):
+        if not parts:
+            raise ValueError("need at least one record")
+        self.parts = list(parts)
+        if free is not None and np.all(free):
+            free = None  # every parameter searched: no full vectors to assemble
+        self.free = None if free is None else np.asarray(free, dtype=bool)
+        self.base = None if free is None else np.asarray(full_params, dtype=float)
+
+    def full(self, pop: np.ndarray) -> np.ndarray:
+        """Full parameter vectors from the free ones (the fixed ones from ``full_params``)."""
+        pop = np.asarray(pop, dtype=float)
+        if self.free is None:
+            return pop
+        out = np.broadcast_to(self.base, (*pop.shape[:-1], self.base.size)).copy()
+        out[..., self.free] = pop
+        return out
+
+    def __call__(self, pop: np.ndarray) -> np.ndarray:
+        full = self.full(pop)
+        total = self.parts[0].cost(full)
+        for part in self.parts[1:]:
+            total = total + part.cost(full)
+        return total
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
+        """The scaled residual vector of one free-parameter vector ``x (D_free,)``: every record's
+        scored residuals, concatenated; its sum of squares is ``cost(x)``."""
+        full = self.full(np.asarray(x, dtype=float))
+        return np.concatenate([np.ravel(part.residuals(full)) for part in self.parts])
+
+
 def summed_cost(
     model: Model,
     inputs: Sequence[np.ndarray],
@@ -64,7 +136,14 @@ def summed_cost(
     hold: str = "zoh",
     full_params: np.ndarray | None = None,
     free: np.ndarray | None = None,
-) -> Callable[[np.ndarray], np.ndarray]:
+    weights: Sequence[np.ndarray | None] | None = None,
+    channels: Sequence[Mapping[str, np.ndarray] | None] | None = None,
+    periodic: Sequence[bool] | None = None,
+    input_kind: str | None = None,
+    output_kind: str | None = None,
+    periods: int = 1,
+    warmup: int = 0,
+) -> SummedCost:
     """A DE cost: the eq. 8 MSE of one parameter vector summed over several experiments.
 
     Parameters
@@ -72,32 +151,48 @@ def summed_cost(
     model : the simulator.
     inputs, references : one (N_e,) input and reference per experiment; all share the parameters.
     dt, substeps : sampling interval and RK4 steps per sample.
-    hold : how the model integrates between input samples (``"zoh"`` or ``"linear"``).
+    hold : how the model takes the input between samples (``"zoh"``, ``"linear"``, ``"bandlimited"``).
     full_params, free : when some parameters are fixed, DE searches only ``free`` (a boolean mask
         over ``model.param_names``) and the fixed ones are taken from ``full_params``.
+    weights, channels, periodic : per experiment, its sample weights, extra input channels and
+        whether it is one period of a periodic steady state (see
+        :meth:`pipeline.models.base.Family.prepare`).
+    input_kind, output_kind, periods, warmup : shared by every experiment (as ``prepare``).
 
     Returns
     -------
-    ``cost(pop (S, D_free)) -> (S,)``.
+    :class:`SummedCost`, ``cost(pop (S, D_free)) -> (S,)``, validated and prepared once here.
     """
     if len(inputs) != len(references) or not inputs:
         raise ValueError(f"need one reference per input; got {len(inputs)} inputs, {len(references)} refs")
-    pairs = [(np.asarray(u, float), np.asarray(r, float)) for u, r in zip(inputs, references, strict=True)]
-    if free is not None and np.all(free):
-        free = None  # every parameter searched: no full vectors to assemble
-    if free is not None:
-        free = np.asarray(free, dtype=bool)
-        base = np.asarray(full_params, dtype=float)
-
-    def cost(pop: np.ndarray) -> np.ndarray:
-        pop = np.asarray(pop, dtype=float)
-        if free is not None:
-            full = np.broadcast_to(base, (*pop.shape[:-1], base.size)).copy()
-            full[..., free] = pop
-            pop = full
-        total = np.zeros(pop.shape[:-1])
-        for u, r in pairs:
-            total = total + model.cost(pop, u, r, dt, substeps=substeps, hold=hold)
-        return total
-
-    return cost
+    n = len(inputs)
+    weights = [None] * n if weights is None else list(weights)
+    channels = [None] * n if channels is None else list(channels)
+    periodic = [False] * n if periodic is None else list(periodic)
+    parts = []
+    for e in range(n):
+        u, r = np.asarray(inputs[e], float), np.asarray(references[e], float)
+        if model.prepare is None:
+            if weights[e] is not None or channels[e] or periodic[e] or warmup:
+                raise ValueError(
+                    f"model {model.name!r} takes no weights, channels, periodic records or warm-up"
+                )
+            parts.append(_Unprepared(model, u, r, dt, substeps, hold))
+            continue
+        parts.append(
+            model.prepare(
+                u,
+                dt,
+                ref=r,
+                weight=weights[e],
+                substeps=substeps,
+                hold=hold,
+                input_kind=input_kind,
+                output_kind=output_kind,
+                channels=channels[e],
+                periodic=bool(periodic[e]),
+                periods=periods,
+                warmup=warmup,
+            )
+        )
+    return SummedCost(parts, full_params, free)

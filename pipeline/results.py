@@ -41,6 +41,7 @@ SUMMARY_VARIABLES = (
     "upper",
     "mse",
     "fit_percent",
+    "rmse",
 )
 
 

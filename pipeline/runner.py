@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
+from pipeline.data import Record
 from pipeline.de import differential_evolution
 from pipeline.models import get_model
-from pipeline.models.base import mse
+from pipeline.models.base import Model
 from pipeline.noise import scaled_noise
-from pipeline.objective import penalty, summed_cost
+from pipeline.objective import SummedCost, penalty, summed_cost
 from pipeline.schema import STATUS_DONE
 from pipeline.settings import DataConfig, DEConfig
 from pipeline.signals import gaussian_force
@@ -51,8 +52,11 @@ class RunSpec:
     stage: int = 1
     experiment: str = "simulated"
     root_seed: int = 0
-    #: a measured dataset: every experiment as (label, input, output); None for simulated records
-    records: tuple[tuple[str, np.ndarray, np.ndarray], ...] | None = field(default=None, compare=False)
+    #: a measured dataset: every experiment as a :class:`pipeline.data.Record` (or a plain
+    #: ``(label, input, output)``); None for simulated records
+    records: tuple[Record | tuple[str, np.ndarray, np.ndarray], ...] | None = field(
+        default=None, compare=False
+    )
     #: the experiments a data run is fitted on
     fit_on: tuple[str, ...] = ()
     #: a starting population (S, P) over all of the model's parameters, and the run it came from
@@ -60,6 +64,16 @@ class RunSpec:
     init_from: str = ""
     #: name of the DE setting in a study that compares settings, else ""
     de_setting: str = ""
+    #: the module of a family outside the package ("" for the package's own), imported by a worker
+    model_module: str = ""
+
+    @property
+    def model_ref(self) -> str:
+        """The one string :func:`pipeline.models.get_model` resolves in any process."""
+        return f"{self.model_module}:{self.model}" if self.model_module else self.model
+
+    def get_model(self) -> Model:
+        return get_model(self.model, module=self.model_module or None)
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -70,7 +84,7 @@ def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]
       the force std; the fit sees the measured force only;
     - ``input_noise``: the measured input carries noise at ``nsr`` percent of the force std.
     """
-    model = get_model(spec.model)
+    model = spec.get_model()
     data = spec.data
     true = np.array(spec.true_params)
     excitation_rng = np.random.default_rng([spec.root_seed, _EXCITATION_TAG, data.seed])
@@ -87,6 +101,39 @@ def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     if spec.noise_kind == "input_noise":
         return force + scaled_noise(force, spec.nsr, noise_rng), clean, clean
     raise ValueError(f"unknown noise kind {spec.noise_kind!r}")
+
+
+def records_cost(
+    model: Model,
+    records,
+    data: DataConfig,
+    *,
+    full_params: np.ndarray | None = None,
+    free: np.ndarray | None = None,
+) -> SummedCost:
+    """The eq. 8 cost summed over measured ``records`` (:class:`pipeline.data.Record` or plain
+    ``(label, input, output)``), every record validated and prepared once: the record's weights,
+    extra input channels and periodic flag, and ``data``'s kinds, hold, substeps, periods and
+    warm-up. ``cost.parts[i].score(params)`` gives record ``i``'s ``(mse, fit %, rmse)``.
+    """
+    recs = [r if isinstance(r, Record) else Record(*r) for r in records]
+    return summed_cost(
+        model,
+        [r.input for r in recs],
+        [r.output for r in recs],
+        data.dt,
+        substeps=data.substeps,
+        hold=data.input_hold,
+        full_params=full_params,
+        free=free,
+        weights=[r.weight for r in recs],
+        channels=[r.channels or None for r in recs],
+        periodic=[r.periodic for r in recs],
+        input_kind=data.input_kind,
+        output_kind=data.output_kind,
+        periods=data.periods,
+        warmup=data.warmup,
+    )
 
 
 def fit_percent(y: np.ndarray, pred: np.ndarray) -> float:
@@ -113,26 +160,25 @@ def run_one(spec: RunSpec) -> xr.Dataset:
     xarray.Dataset with dims ``run`` (length 1), ``generation``, ``member``, ``param``, ``time``.
     """
     start = time.perf_counter()
-    model = get_model(spec.model)
+    model = spec.get_model()
     free = np.array(spec.free)
     full_true = np.array(spec.true_params)
     lower, upper = np.array(spec.lower), np.array(spec.upper)
     if spec.records is None:
         u, ref, clean = simulated_record(spec)
-        fit_inputs, fit_refs = [u], [ref]
+        cost = summed_cost(
+            model,
+            [u],
+            [ref],
+            spec.data.dt,
+            substeps=spec.data.substeps,
+            hold=spec.data.input_hold,
+            full_params=full_true,
+            free=free,
+        )
     else:
         chosen = [r for r in spec.records if r[0] in spec.fit_on]
-        fit_inputs, fit_refs = [r[1] for r in chosen], [r[2] for r in chosen]
-    cost = summed_cost(
-        model,
-        fit_inputs,
-        fit_refs,
-        spec.data.dt,
-        substeps=spec.data.substeps,
-        hold=spec.data.input_hold,
-        full_params=full_true,
-        free=free,
-    )
+        cost = records_cost(model, chosen, spec.data, full_params=full_true, free=free)
     res = differential_evolution(
         cost,
         lower[free],
@@ -164,20 +210,13 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             ),
         }
     else:
-        # the best vector on every experiment: the cross-MSE matrix needs no further simulation
-        preds = [
-            model.simulate(best, r[1], spec.data.dt, substeps=spec.data.substeps, hold=spec.data.input_hold)
-            for r in spec.records
-        ]
+        # the best vector on every experiment, scored as the fit was: its weights (a score window),
+        # the steady state of a periodic experiment, the warm-up left out
+        scores = np.array([part.score(best) for part in records_cost(model, spec.records, spec.data).parts])
         records = {
-            "mse": (
-                ("run", "experiment"),
-                np.array([[float(mse(r[2], p)) for r, p in zip(spec.records, preds, strict=True)]]),
-            ),
-            "fit_percent": (
-                ("run", "experiment"),
-                np.array([[fit_percent(r[2], p) for r, p in zip(spec.records, preds, strict=True)]]),
-            ),
+            "mse": (("run", "experiment"), scores[None, :, 0]),
+            "fit_percent": (("run", "experiment"), scores[None, :, 1]),
+            "rmse": (("run", "experiment"), scores[None, :, 2]),
         }
     # a measured system has no known truth: its fixed parameters take their configured values
     stored_truth = full_true if spec.records is None else np.full_like(full_true, np.nan)

@@ -36,6 +36,8 @@ SIMULATED_VARIABLES: dict[str, tuple[str, ...]] = {
 DATA_VARIABLES: dict[str, tuple[str, ...]] = {
     "mse": ("run", "experiment"),
     "fit_percent": ("run", "experiment"),
+    # the RMS error in output units over the scored samples (steady state, score window)
+    "rmse": ("run", "experiment"),
 }
 
 #: coordinates on ``run`` and their dtypes; ``status`` is written last. ``experiment`` is "simulated"

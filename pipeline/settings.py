@@ -24,6 +24,8 @@ class ModelConfig:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     free: tuple[bool, ...]
+    #: the module that defines a family outside the package ("" for the package's own)
+    module: str = ""
 
 
 @dataclass(frozen=True)
@@ -35,10 +37,17 @@ class DataConfig:
     force_rms: float = 9.92
     seed: int = 0
     substeps: int = 1
-    #: how the model integrates between input samples: "zoh" (held) or "linear" (interpolated)
+    #: the input between samples: "zoh" (held), "linear" (interpolated) or "bandlimited"
     input_hold: str = "zoh"
-    input_kind: str = "force"
-    output_kind: str = "displacement"
+    #: the record's kinds (a dataset file carries its own; None: the model's defaults)
+    input_kind: str | None = None
+    output_kind: str | None = None
+    #: the CSV columns that are extra input channels (a CSV cannot name them; Zarr and NetCDF do)
+    input_channels: tuple[str, ...] | None = None
+    #: periods simulated for an experiment marked periodic; it is scored on the last
+    periods: int = 3
+    #: samples at the start of every simulated record left out of the cost and the scores
+    warmup: int = 0
 
     @property
     def dt(self) -> float:

@@ -20,7 +20,8 @@ from tqdm import tqdm
 
 from pipeline.cluster import executor
 from pipeline.config import AppConfig, ConfigError, FitConfig, StudyConfig
-from pipeline.data import experiment_arrays
+from pipeline.data import check_identifiable, describe
+from pipeline.data import records as data_records
 from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
@@ -65,6 +66,7 @@ def _study_stage(
         de=study.de,
         stage=number,
         root_seed=app.seed,
+        model_module=m.module,
     )
     specs = []
     for setting, de in study.settings or (("", study.de),):
@@ -139,7 +141,7 @@ def _fit_stages(app: AppConfig, study: StudyConfig, dataset: xr.Dataset | None) 
     stage after it."""
     if dataset is None:
         raise ValueError(f"study {study.name!r} fits a dataset: give data.path=FILE")
-    records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
+    records = tuple(data_records(dataset))
     labels = [r[0] for r in records]
     fits = _fit_list(study, labels)
     by_name = {f.name: f for f in fits}
@@ -153,7 +155,13 @@ def _fit_stages(app: AppConfig, study: StudyConfig, dataset: xr.Dataset | None) 
         return depth[f.name]
 
     m = study.model or app.model
-    data = replace(app.data, fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
+    data = replace(
+        app.data,
+        fs=float(dataset.attrs["fs"]),
+        n_samples=int(dataset.sizes["time"]),
+        input_kind=str(dataset.attrs["input_kind"]),
+        output_kind=str(dataset.attrs["output_kind"]),
+    )
     base = RunSpec(
         key="",
         study=study.name,
@@ -168,6 +176,7 @@ def _fit_stages(app: AppConfig, study: StudyConfig, dataset: xr.Dataset | None) 
         root_seed=app.seed,
         noise_kind="measured",
         records=records,
+        model_module=m.module,
     )
     stages: dict[int, list[RunSpec]] = {}
     for f in fits:
@@ -349,19 +358,22 @@ def load_dataset(app: AppConfig) -> xr.Dataset | None:
         return valve_surrogate(seed=app.data.seed)
     from pipeline.data import load
 
-    return load(app.data.path, input_kind=app.data.input_kind, output_kind=app.data.output_kind)
+    return load(
+        app.data.path,
+        input_kind=app.data.input_kind,
+        output_kind=app.data.output_kind,
+        input_channels=app.data.input_channels,
+    )
 
 
 def check_models_fit_data(app: AppConfig, dataset: xr.Dataset) -> None:
-    """Refuse a model whose input or output kind differs from the dataset's, naming both."""
+    """Refuse a dataset nothing can be identified from, and a model that cannot be fitted on it
+    (its kinds, channels or lengths), naming what differs."""
+    check_identifiable(dataset)
+    info = describe(dataset)
     for study in app.sweep.studies if app.sweep else ():
-        model = get_model((study.model or app.model).name)
-        for key in ("input_kind", "output_kind"):
-            if getattr(model, key) != dataset.attrs[key]:
-                raise ValueError(
-                    f"model {model.name!r} takes {key}={getattr(model, key)!r} but the dataset "
-                    f"has {key}={dataset.attrs[key]!r}"
-                )
+        m = study.model or app.model
+        get_model(m.name, module=m.module or None).check_data(**info)
 
 
 def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> Path:
@@ -396,7 +408,7 @@ def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress
     failures = []
     write_time = 0.0
     with (
-        executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex,
+        executor(app.cluster, sorted({s.model_ref for st in stages for s in st.specs})) as ex,
         tqdm(
             total=n_total,
             initial=n_done,

@@ -244,7 +244,9 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         row.update({p: float(sub.best_params.sel(param=p).values[i]) for p in names})
         row.update({f"mse_{e}": float(v) for e, v in zip(labels, sub.mse.values[i], strict=True)})
         row.update({f"fit%_{e}": float(v) for e, v in zip(labels, sub.fit_percent.values[i], strict=True)})
-        if variances:
+        if "rmse" in sub:  # stored by the run over the scored samples (steady state, score window)
+            row.update({f"rmse_{e}": float(v) for e, v in zip(labels, sub.rmse.values[i], strict=True)})
+        elif variances:
             row.update(
                 {
                     f"rmse_{e}": float(np.sqrt(v / 100 * variances[e]))

@@ -75,8 +75,7 @@ def test_against_dop853(params, dt, rms, substeps):
 def test_no_nan_at_the_origin(n):
     p = boucwen_general.PAPER_REFERENCE.copy()
     p[7] = n
-    dy = np.empty(3)
-    boucwen_general._rhs(np.zeros(3), p, 0.0, dy)
+    dy = boucwen_general._rhs((0.0, 0.0, 0.0), (0.0,), p.reshape(-1, 1), 0)
     assert np.array_equal(dy, np.zeros(3))
     # at rest for a while, then driven: every step passes through z = 0
     u = np.r_[np.zeros(20), np.random.default_rng(2).normal(0.0, 9.92, 200)]

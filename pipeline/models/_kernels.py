@@ -1,8 +1,11 @@
-"""Numba kernels: plain loops writing into preallocated arrays, no validation.
+"""Numba kernel settings and the hand-written Bouc-Wen kernels: plain loops writing into
+preallocated arrays, no validation.
 
-The Python wrappers in :mod:`pipeline.models` validate and allocate. Every kernel here integrates
-with classical fourth-order Runge-Kutta, the input held constant over each sample interval
-(zero-order hold), which is also how the data are generated, so model and data share one input hold.
+Every model integrates through the one population kernel of :mod:`pipeline.models.integrate`; the
+paper's model (:mod:`pipeline.models.boucwen`) gives it the folded RK4 step :func:`bw_rk4_stages`
+defined here. The three hand-written kernels below hold the input over each sample and integrate
+that same step: they are the references the integrator is tested against bit for bit
+(``tests/test_models.py``) and the speed it is benchmarked against (:mod:`pipeline.bench`).
 
 ``FASTMATH`` deliberately omits ``nnan`` and ``ninf``: with them LLVM may delete the finiteness
 guards that turn a diverging member into ``+inf`` (a trap met while planning).
@@ -67,36 +70,27 @@ LANES = 8
 
 
 @njit(inline="always", fastmath=FASTMATH)
-def _bw_rhs(v, z, f, minv, c, alpha, beta, a):
-    # eq. 11: x' = v, v' = (f - c v - z)/m, z' = -alpha |v| z |z| - beta v z^2 + A v, the last
-    # written v (A - beta z^2) - alpha z |v z|: the same value in fewer operations and with a
-    # shorter dependency chain (faster in both the scalar and the population kernels)
-    dv = (f - c * v - z) * minv
-    dz = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
-    return dv, dz
-
-
-@njit(inline="always", fastmath=FASTMATH)
-def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
+def bw_rk4_stages(x, v, z, f0, fm, f1, h, hhm, hm, h6m, c, alpha, beta, a):
     # One RK4 step of eq. 11 with 1/m folded into the stage weights (hhm = h/(2m), hm = h/m,
-    # h6m = h/(6m)), so the stages carry the force balance g = m v' and skip four multiplies.
+    # h6m = h/(6m)), so the stages carry the force balance g = m v' and skip four multiplies; the
+    # force at the start, middle and end of the step (f0, fm, f1: one value for a held input).
     # 77 flops as written (abs not counted): 4 x 11 in the right-hand sides, 12 in the stage
     # arguments, 21 in the final combination; pipeline.bench uses this count.
     hh = 0.5 * h
     h6 = h / 6.0
-    g1 = f - c * v - z
+    g1 = f0 - c * v - z
     dz1 = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
     v2 = v + hhm * g1
     z2 = z + hh * dz1
-    g2 = f - c * v2 - z2
+    g2 = fm - c * v2 - z2
     dz2 = v2 * (a - beta * (z2 * z2)) - alpha * (z2 * abs(v2 * z2))
     v3 = v + hhm * g2
     z3 = z + hh * dz2
-    g3 = f - c * v3 - z3
+    g3 = fm - c * v3 - z3
     dz3 = v3 * (a - beta * (z3 * z3)) - alpha * (z3 * abs(v3 * z3))
     v4 = v + hm * g3
     z4 = z + h * dz3
-    g4 = f - c * v4 - z4
+    g4 = f1 - c * v4 - z4
     dz4 = v4 * (a - beta * (z4 * z4)) - alpha * (z4 * abs(v4 * z4))
     x = x + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
     v = v + h6m * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
@@ -105,8 +99,9 @@ def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
 
 
 @njit(inline="always", fastmath=FASTMATH)
-def _bw_rk4(x, v, z, f, h, minv, c, alpha, beta, a):
-    return _bw_rk4_folded(x, v, z, f, h, (0.5 * h) * minv, h * minv, (h / 6.0) * minv, c, alpha, beta, a)
+def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
+    # the input held over the step (the hand-written kernels below)
+    return bw_rk4_stages(x, v, z, f, f, f, h, hhm, hm, h6m, c, alpha, beta, a)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -206,56 +201,3 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
     for s in range(n_members):
         if dead[s] or not (sse[s] < np.inf):
             sse[s] = np.inf
-
-
-@njit(fastmath=FASTMATH)
-def generic_simulate(rhs, readout, n_states, params, u, dt, substeps, hold, out):
-    """Any model given by ``rhs(y, p, f, dy)`` and ``readout(y, p, f) -> float``; member-outer loop.
-
-    ``params`` is (S, P) and ``out`` is (S, N); after a divergence the rest of the row is ``+inf``.
-    ``hold`` 0 holds the input over each sample (zero-order hold); 1 interpolates it linearly
-    between samples (first-order hold), the RK4 stages taking it at their own times, which suits
-    records of a continuous input sampled without a hold (the Bouc-Wen benchmark's, for one).
-    Slower than the specialised Bouc-Wen kernels but lets one integrator serve every model.
-    """
-    h = dt / substeps
-    hh = 0.5 * h
-    h6 = h / 6.0
-    n_samples = u.shape[0]
-    y = np.empty(n_states)
-    yt = np.empty(n_states)
-    k1 = np.empty(n_states)
-    k2 = np.empty(n_states)
-    k3 = np.empty(n_states)
-    k4 = np.empty(n_states)
-    for s in range(params.shape[0]):
-        p = params[s]
-        y[:] = 0.0
-        for i in range(n_samples):
-            out[s, i] = readout(y, p, u[i])
-            if i == n_samples - 1:
-                break
-            slope = (u[i + 1] - u[i]) / substeps if hold == 1 else 0.0
-            for sub in range(substeps):
-                f0 = u[i] + sub * slope
-                fm = f0 + 0.5 * slope
-                f1 = f0 + slope
-                rhs(y, p, f0, k1)
-                for j in range(n_states):
-                    yt[j] = y[j] + hh * k1[j]
-                rhs(yt, p, fm, k2)
-                for j in range(n_states):
-                    yt[j] = y[j] + hh * k2[j]
-                rhs(yt, p, fm, k3)
-                for j in range(n_states):
-                    yt[j] = y[j] + h * k3[j]
-                rhs(yt, p, f1, k4)
-                for j in range(n_states):
-                    y[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            ok = True
-            for j in range(n_states):
-                if not abs(y[j]) < DIVERGED:
-                    ok = False
-            if not ok:
-                out[s, i + 1 :] = np.inf
-                break

@@ -7,8 +7,10 @@ linear spring and a cubic stiffness.
     \\dot z = A \\dot x - \\alpha |\\dot x| |z|^{n-1} z - \\beta \\dot x |z|^n ,
 
 with parameters ``[m, c, k, k3, A, alpha, beta, n]``, zero initial conditions and the displacement
-``x`` as output; classical RK4 with the input held over each sample (zero-order hold), ``substeps``
-RK4 steps per sample (:func:`pipeline.models._kernels.generic_simulate`).
+``x`` as output (or the velocity or the acceleration: ``output_kind``); classical RK4, ``substeps``
+steps per sample, through :mod:`pipeline.models.integrate` (every input hold). Speed: the
+``|z|^(n-1)`` is a ``pow`` call, which does not vectorise, so this family runs about 75 ns per
+member-step against 1.3 ns for :mod:`pipeline.models.linear` (measured, loaded 2-core machine).
 
 Special cases:
 
@@ -27,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from pipeline.models._kernels import FASTMATH
-from pipeline.models.base import generic_model
+from pipeline.models.base import family
 
 PARAM_NAMES = ("m", "c", "k", "k3", "A", "alpha", "beta", "n")
 #: the paper's reference system (section 6.1) in this model's parameter order
@@ -59,34 +61,47 @@ def from_benchmark(
 BENCHMARK_NOMINAL = from_benchmark(2.0, 10.0, 5.0e4, 5.0e4, 1.0e3, 0.8, -1.1, 1.0)
 
 
-@njit(fastmath=FASTMATH)
-def _rhs(y, p, f, dy):
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _acc(y, f, q, m):
     x = y[0]
+    return (f - q[1, m] * y[1] - q[2, m] * x - q[3, m] * x * x * x - y[2]) / q[0, m]
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _rhs(y, u, q, m):
     v = y[1]
     z = y[2]
     az = abs(z)
     if az > 0.0:
         # |z|^(n-1) once; z |z|^(n-1) and |z| |z|^(n-1) = |z|^n follow by products, which for n = 2
         # are exactly eq. 11's z |z| and z^2
-        pw = az ** (p[7] - 1.0)
+        pw = az ** (q[7, m] - 1.0)
         zpw = z * pw
         azn = az * pw
     else:
         # the limit for n > 0; guards 0^(n-1) = inf (n < 1) times z = 0
         zpw = 0.0
         azn = 0.0
-    dy[0] = v
-    dy[1] = (f - p[1] * v - p[2] * x - p[3] * x * x * x - z) / p[0]
-    dy[2] = p[4] * v - p[5] * abs(v) * zpw - p[6] * v * azn
+    return v, _acc(y, u[0], q, m), q[4, m] * v - q[5, m] * abs(v) * zpw - q[6, m] * v * azn
 
 
-@njit(fastmath=FASTMATH)
-def _displacement(y, p, f):
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _readout(y, u, q, m, which):
+    if which == 1:
+        return y[1]
+    if which == 2:
+        return _acc(y, u[0], q, m)
     return y[0]
 
 
-MODEL = generic_model(
-    "boucwen_general", PARAM_NAMES, 3, _rhs, _displacement, input_kind="force", output_kind="displacement"
+MODEL = family(
+    "boucwen_general",
+    PARAM_NAMES,
+    states=("x", "v", "z"),
+    inputs=("force",),
+    outputs=("displacement", "velocity", "acceleration"),
+    readout=_readout,
+    rhs=_rhs,
 )
 simulate = MODEL.simulate
 cost = MODEL.cost

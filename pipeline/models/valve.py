@@ -18,91 +18,97 @@ finite time once it passes the lower one, which is not hysteresis. We read it as
 one in eq. 10) and use the n = 2 form of eq. 11, :math:`\\alpha |v| z |z| + \\beta v z^2`, which the
 P6 term already follows.
 
-The output at sample ``i`` is the acceleration evaluated from the state and the held input there.
+The output at sample ``i`` is the relative acceleration evaluated from the state and the input
+there (``output_kind="acceleration"``, the default), or the relative displacement or velocity.
 """
 
 import numpy as np
 from numba import njit
 
 from pipeline.models._kernels import FASTMATH
-from pipeline.models.base import generic_model
+from pipeline.models.base import family
 
 LINEAR_PARAM_NAMES = ("P1", "P2", "P3")
 BOUCWEN_PARAM_NAMES = ("P1", "P2", "P3", "P4", "P5", "P6")
+#: readouts, relative motion: ``which`` 0, 1, 2
+OUTPUTS = ("acceleration", "displacement", "velocity")
 
 
-@njit(fastmath=FASTMATH)
-def _linear_rhs(y, p, f, dy):
-    dy[0] = y[1]
-    dy[1] = -p[2] * f - p[0] * y[1] - p[1] * y[0]
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _linear_acc(y, f, q, m):
+    return -q[2, m] * f - q[0, m] * y[1] - q[1, m] * y[0]
 
 
-@njit(fastmath=FASTMATH)
-def _linear_acceleration(y, p, f):
-    return -p[2] * f - p[0] * y[1] - p[1] * y[0]
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _linear_rhs(y, u, q, m):
+    return y[1], _linear_acc(y, u[0], q, m)
 
 
-@njit(fastmath=FASTMATH)
-def _boucwen_rhs(y, p, f, dy):
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _linear_readout(y, u, q, m, which):
+    if which == 1:
+        return y[0]
+    if which == 2:
+        return y[1]
+    return _linear_acc(y, u[0], q, m)
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _boucwen_acc(y, f, q, m):
+    return -q[2, m] * f - q[0, m] * y[1] - q[1, m] * y[0] - y[2]
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _boucwen_rhs(y, u, q, m):
     du = y[1]
     z = y[2]
-    dy[0] = du
-    dy[1] = -p[2] * f - p[0] * du - p[1] * y[0] - z
-    dy[2] = p[3] * du - (p[4] * abs(du) * z * abs(z) + p[5] * du * z * z)
+    return (
+        du,
+        _boucwen_acc(y, u[0], q, m),
+        q[3, m] * du - (q[4, m] * abs(du) * z * abs(z) + q[5, m] * du * z * z),
+    )
 
 
-@njit(fastmath=FASTMATH)
-def _boucwen_acceleration(y, p, f):
-    return -p[2] * f - p[0] * y[1] - p[1] * y[0] - y[2]
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _boucwen_readout(y, u, q, m, which):
+    if which == 1:
+        return y[0]
+    if which == 2:
+        return y[1]
+    if which == 3:
+        return y[2]
+    return _boucwen_acc(y, u[0], q, m)
 
 
-LINEAR = generic_model(
+LINEAR = family(
     "valve_linear",
     LINEAR_PARAM_NAMES,
-    2,
-    _linear_rhs,
-    _linear_acceleration,
-    input_kind="base_acceleration",
-    output_kind="acceleration",
+    states=("u", "u_dot"),
+    inputs=("base_acceleration",),
+    outputs=OUTPUTS,
+    readout=_linear_readout,
+    rhs=_linear_rhs,
 )
-BOUCWEN = generic_model(
+BOUCWEN = family(
     "valve_boucwen",
     BOUCWEN_PARAM_NAMES,
-    3,
-    _boucwen_rhs,
-    _boucwen_acceleration,
-    input_kind="base_acceleration",
-    output_kind="acceleration",
+    states=("u", "u_dot", "z"),
+    inputs=("base_acceleration",),
+    outputs=OUTPUTS,
+    readout=_boucwen_readout,
+    rhs=_boucwen_rhs,
 )
-
-
-@njit(fastmath=FASTMATH)
-def _relative_displacement(y, p, f):
-    return y[0]
-
-
-@njit(fastmath=FASTMATH)
-def _hysteretic_force(y, p, f):
-    return y[2]
-
-
-_BOUCWEN_U = generic_model(
-    "valve_boucwen:u",
+MODELS = (LINEAR, BOUCWEN)
+#: the same family with the hysteretic force z as a fourth readout (not registered: z is not a
+#: measured kind), for the loops of Fig. 17
+_LOOPS = family(
+    "valve_boucwen_loops",
     BOUCWEN_PARAM_NAMES,
-    3,
-    _boucwen_rhs,
-    _relative_displacement,
-    input_kind="base_acceleration",
-    output_kind="displacement",
-)
-_BOUCWEN_Z = generic_model(
-    "valve_boucwen:z",
-    BOUCWEN_PARAM_NAMES,
-    3,
-    _boucwen_rhs,
-    _hysteretic_force,
-    input_kind="base_acceleration",
-    output_kind="force",
+    states=("u", "u_dot", "z"),
+    inputs=("base_acceleration",),
+    outputs=(*OUTPUTS, "z"),
+    readout=_boucwen_readout,
+    rhs=_boucwen_rhs,
 )
 
 
@@ -110,8 +116,8 @@ def boucwen_loops(
     params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
 ) -> tuple[np.ndarray, np.ndarray]:
     """The relative displacement ``u`` and hysteretic force ``z`` of eqs. 19-21 (Fig. 17's loops),
-    by the same integrator as :data:`BOUCWEN`; not registered as models."""
+    by the same integrator as :data:`BOUCWEN`."""
     return (
-        _BOUCWEN_U.simulate(params, u, dt, substeps=substeps, hold=hold),
-        _BOUCWEN_Z.simulate(params, u, dt, substeps=substeps, hold=hold),
+        _LOOPS.simulate(params, u, dt, substeps=substeps, hold=hold, output_kind="displacement"),
+        _LOOPS.simulate(params, u, dt, substeps=substeps, hold=hold, output_kind="z"),
     )

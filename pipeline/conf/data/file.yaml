@@ -6,8 +6,16 @@ fs: null
 force_rms: null
 seed: 0
 substeps: 1
-# between samples the model holds the input (zoh) or interpolates it linearly (linear)
+# between samples the input is held (zoh), interpolated linearly (linear) or band-limited
+# (bandlimited: a record of a continuous input without content above Nyquist; see the README)
 input_hold: zoh
-# used only for CSV files, which cannot carry the kinds
-input_kind: force
-output_kind: displacement
+# an experiment marked periodic (one period of a steady state) is simulated over this many
+# periods from rest and scored on the last
+periods: 3
+# samples at the start of every simulated record left out of the cost and the scores
+warmup: 0
+# for CSV files only, which cannot carry them (Zarr and NetCDF files say their own):
+# data.input_kind=force data.output_kind=displacement, data.input_channels=[voltage]
+input_kind: null
+output_kind: null
+input_channels: null

@@ -11,7 +11,13 @@ seed: 0
 # RK4 steps per sample for the models. Bouc-Wen members with large P5, P6 make z' stiff: at 1 substep
 # RK4 can blow up (cost +inf) where 2 substeps give a finite MSE
 substeps: 1
-# between samples the model holds the input (zoh) or interpolates it linearly (linear)
+# between samples the input is held (zoh), interpolated linearly (linear) or band-limited
+# (bandlimited: a record of a continuous input without content above Nyquist; see the README)
 input_hold: zoh
+# an experiment marked periodic (one period of a steady state) is simulated over this many
+# periods from rest and scored on the last
+periods: 3
+# samples at the start of every simulated record left out of the cost and the scores
+warmup: 0
 input_kind: base_acceleration
 output_kind: acceleration

@@ -1,0 +1,196 @@
+"""The one population integrator of the package: classical RK4 over a population of members, the
+member loop innermost so that it vectorises, for any model given by its right-hand side.
+
+A family supplies numba functions (``@njit(inline="always")``) over plain scalars and tuples:
+
+- ``rhs(y, u, q, m) -> dy``: the time derivative of the state tuple ``y`` of member ``m``, with
+  ``u`` the tuple of input channel values at the stage time and ``q`` the parameter table
+  ``(R, S)`` (one column per member, so that ``q[r, m]`` walks members contiguously);
+- or, instead of ``rhs``, ``step(y, u0, um, u1, h, q, m) -> y`` one whole RK4 step (a family with
+  a hand-folded step: :mod:`pipeline.models.boucwen`), ``u0``, ``um``, ``u1`` the inputs at the
+  start, middle and end of the step;
+- ``readout(y, u, q, m, which) -> float``: the output at a sample from the state and the inputs
+  there; ``which`` selects one of the family's output kinds;
+- optionally ``init(u, q, m) -> y``: the initial state from the inputs at the first sample (zero
+  otherwise).
+
+:func:`build_kernel` writes one kernel per family with the states as scalars (so that the four
+stages of RK4 stay in registers, as in a hand-written kernel) and compiles it on first use. The
+kernel reads its inputs from a prepared array of the values at every RK4 stage time
+(:mod:`pipeline.models.inputs`), so a hold (zero-order, linear, band-limited) costs nothing per
+call, and it either stores the output (``mode`` 0) or accumulates the sum of squared errors against
+a reference without storing it (``mode`` 1 unweighted, 2 weighted by per-sample weights).
+
+Divergence: every :data:`~pipeline.models._kernels.CHECK_EVERY` samples a member with a state
+beyond :data:`~pipeline.models._kernels.DIVERGED` (or NaN) is frozen at zero; its output from the
+previous check on is ``+inf`` and its SSE ``+inf``. Once every member has diverged the SSE loop
+stops.
+
+The generated kernels are not cached on disk (numba's cache keys on a source file, and kernels
+made by a factory share one, a trap met while planning); each process compiles a family's kernel
+once, on its first call (:func:`pipeline.cluster.warm_up` does it before a worker's first run).
+"""
+
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from pipeline.models._kernels import CHECK_EVERY, DIVERGED, FASTMATH
+
+#: readout codes of the kernel's ``mode`` argument
+MODE_SIMULATE, MODE_SSE, MODE_WEIGHTED_SSE = 0, 1, 2
+
+_TEMPLATE = """
+def kernel(q, st, us, ref, w, h, substeps, which, mode, out, sse, dead_at):
+    n_members = q.shape[1]
+    n_samples = us.shape[0]
+    hh = 0.5 * h
+    h6 = h / 6.0
+{alloc}
+    for m in range(n_members):
+        dead_at[m] = n_samples
+        sse[m] = 0.0
+{init}
+    for i in range(n_samples):
+{sample_inputs}
+        if mode == 0:
+            for m in range(n_members):
+                out[i, m] = readout(({states_m}), ({sample_tuple}), q, m, which)
+        elif mode == 1:
+            r = ref[i]
+            for m in range(n_members):
+                e = r - readout(({states_m}), ({sample_tuple}), q, m, which)
+                sse[m] += e * e
+        else:
+            r = ref[i]
+            wi = w[i]
+            if wi != 0.0:
+                for m in range(n_members):
+                    e = r - readout(({states_m}), ({sample_tuple}), q, m, which)
+                    sse[m] += wi * (e * e)
+        if i == n_samples - 1:
+            break
+        for sub in range(substeps):
+            k = i * substeps + sub
+{stage_inputs}
+            for m in range(n_members):
+{step}
+        if i % CHECK_EVERY == 0 or i == n_samples - 2:
+            n_alive = 0
+            for m in range(n_members):
+                ok = {finite}
+                if ok and dead_at[m] == n_samples:
+                    n_alive += 1
+                else:
+                    if dead_at[m] == n_samples:
+                        # the samples since the previous check may already be garbage
+                        dead_at[m] = max(0, i + 1 - CHECK_EVERY)
+{zero}
+            if n_alive == 0 and mode != 0:
+                break
+    for m in range(n_members):
+        if mode == 0:
+            for i in range(dead_at[m], n_samples):
+                out[i, m] = np.inf
+        elif dead_at[m] < n_samples or not sse[m] < np.inf:
+            sse[m] = np.inf
+"""
+
+
+def _source(n_states: int, n_channels: int, *, has_step: bool, has_init: bool) -> str:
+    """The kernel's source for ``n_states`` states and ``n_channels`` input channels."""
+    ind = " " * 16
+    y = [f"y{j}" for j in range(n_states)]
+    tup = lambda xs: ", ".join(xs) + ("," if len(xs) == 1 else "")  # noqa: E731 - a 1-tuple needs its comma
+    alloc = "\n".join(f"    y{j} = np.zeros(n_members)" for j in range(n_states))
+    if has_init:
+        init = (
+            "    for m in range(n_members):\n"
+            f"        s = init(({tup([f'us[0, {c}]' for c in range(n_channels)])}), q, m)\n"
+            + "\n".join(f"        y{j}[m] = s[{j}]" for j in range(n_states))
+        )
+    else:
+        init = ""
+    sample_inputs = "\n".join(f"        b{c} = us[i, {c}]" for c in range(n_channels))
+    stage_inputs = "\n".join(
+        f"            a{c}_{s} = st[k, {s}, {c}]" for c in range(n_channels) for s in range(3)
+    )
+    stage = [tup([f"a{c}_{s}" for c in range(n_channels)]) for s in range(3)]
+    if has_step:
+        now = tup([f"{v}[m]" for v in y])
+        step = [
+            f"{ind}s = step(({now}), ({stage[0]}), ({stage[1]}), ({stage[2]}), h, q, m)",
+            *(f"{ind}{v}[m] = s[{j}]" for j, v in enumerate(y)),
+        ]
+    else:
+        z = [f"z{j}" for j in range(n_states)]
+        step = [f"{ind}{zj} = {v}[m]" for zj, v in zip(z, y, strict=True)]
+        step.append(f"{ind}k1 = rhs(({tup(z)}), ({stage[0]}), q, m)")
+        for name, prev, frac, s in (("k2", "k1", "hh", 1), ("k3", "k2", "hh", 1), ("k4", "k3", "h", 2)):
+            args = tup([f"{zj} + {frac} * {prev}[{j}]" for j, zj in enumerate(z)])
+            step.append(f"{ind}{name} = rhs(({args}), ({stage[s]}), q, m)")
+        step += [
+            f"{ind}{v}[m] = {zj} + h6 * (k1[{j}] + 2.0 * k2[{j}] + 2.0 * k3[{j}] + k4[{j}])"
+            for j, (zj, v) in enumerate(zip(z, y, strict=True))
+        ]
+    return _TEMPLATE.format(
+        alloc=alloc,
+        init=init,
+        sample_inputs=sample_inputs,
+        states_m=tup([f"{v}[m]" for v in y]),
+        sample_tuple=tup([f"b{c}" for c in range(n_channels)]),
+        stage_inputs=stage_inputs,
+        step="\n".join(step),
+        # written so that NaN fails the test (NaN compares false)
+        finite=" and ".join(f"abs({v}[m]) < DIVERGED" for v in y),
+        zero="\n".join(f"{' ' * 24}{v}[m] = 0.0" for v in y),
+    )
+
+
+def build_kernel(
+    name: str,
+    n_states: int,
+    n_channels: int,
+    readout: Callable,
+    *,
+    rhs: Callable | None = None,
+    step: Callable | None = None,
+    init: Callable | None = None,
+) -> Callable:
+    """Compile-on-first-call population kernel of one family (module docstring).
+
+    Parameters
+    ----------
+    name : the family's name (names the generated function in tracebacks and profiles).
+    n_states, n_channels : how many states the family integrates and input channels it reads.
+    readout, rhs, step, init : the family's numba functions; exactly one of ``rhs`` and ``step``.
+
+    Returns
+    -------
+    ``kernel(q, st, us, ref, w, h, substeps, which, mode, out, sse, dead_at)`` with ``q (R, S)``,
+    ``st (K, 3, C)`` the inputs at the start, middle and end of each of the ``K = (N - 1)
+    substeps`` RK4 steps, ``us (N, C)`` the inputs at the samples, ``ref``, ``w (N,)`` the
+    reference and weights (modes 1 and 2), ``h`` the RK4 step, ``out (N, S)`` (mode 0),
+    ``sse (S,)`` and ``dead_at (S,)`` int64 (the first sample past a member's divergence).
+    """
+    if (rhs is None) == (step is None):
+        raise ValueError(f"family {name!r}: give exactly one of rhs and step")
+    if n_states < 1 or n_channels < 1:
+        raise ValueError(f"family {name!r}: needs at least one state and one input channel")
+    src = _source(n_states, n_channels, has_step=step is not None, has_init=init is not None)
+    scope = {
+        "np": np,
+        "CHECK_EVERY": CHECK_EVERY,
+        "DIVERGED": DIVERGED,
+        "readout": readout,
+        "rhs": rhs,
+        "step": step,
+        "init": init,
+    }
+    code = compile(src, f"<pipeline kernel {name}>", "exec")
+    exec(code, scope)  # our own template, no outside text
+    fn = scope["kernel"]
+    fn.__name__ = fn.__qualname__ = f"kernel_{name}"
+    fn.__doc__ = f"Population RK4 kernel of the {name!r} family (see pipeline.models.integrate)."
+    return njit(fastmath=FASTMATH, error_model="numpy")(fn)
