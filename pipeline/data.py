@@ -83,7 +83,7 @@ import xarray as xr
 #: largest allowed deviation of a time stamp from ``time[0] + i / fs``, as a fraction of ``1 / fs``
 TIME_TOL = 1e-3
 #: ... plus this many units in the last place of the largest time stamp (float precision)
-TIME_ULPS = 8
+TIME_ULPS = 2
 #: largest magnitude of any value (the cost squares and sums them; kernel states of 1e100 diverge)
 MAX_MAGNITUDE = 1e75
 #: smallest standard deviation of an output over its scored samples (its variance must not underflow)

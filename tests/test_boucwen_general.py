@@ -149,3 +149,15 @@ def test_benchmark_multisine_band_limited(benchmark_multisine):
     u_fine = np.fft.irfft(spectrum * np.exp(1j * np.pi * k / (n * over)), n * over)  # half a sub-step on
     x = boucwen_general.simulate(boucwen_general.BENCHMARK_NOMINAL, np.tile(u_fine, 2), 1 / (fs * over))
     assert rms(x[n * over :: over] - y) < 5e-7
+
+
+def test_benchmark_multisine_bandlimited_hold(benchmark_multisine):
+    """The same check through the model's own band-limited hold of a periodic record: the FFT
+    reconstruction at the RK4 stage times, two periods from rest, the last scored."""
+    u, y, fs = benchmark_multisine
+    model = boucwen_general.MODEL
+    p = boucwen_general.BENCHMARK_NOMINAL
+    x = model.simulate(p, u, 1 / fs, substeps=4, hold="bandlimited", periodic=True, periods=2)
+    assert rms(x - y) < 5e-7
+    held = model.simulate(p, u, 1 / fs, substeps=4, hold="zoh", periodic=True, periods=2)
+    assert rms(held - y) > 100 * rms(x - y)

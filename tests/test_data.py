@@ -308,3 +308,174 @@ def test_validate_returns_the_dataset_and_rejects_non_datasets():
     assert data.validate(ds) is ds
     with pytest.raises(TypeError, match=r"expected an xarray\.Dataset"):
         data.validate(xr.DataArray([1.0]))
+
+
+# ---------------------------------------------------------------------------------------------- layout additions
+
+
+def rich(n=(40, 30)):
+    """Two experiments with a voltage channel, weights on one and a periodic flag on the other."""
+    rng = np.random.default_rng(5)
+    labels = ("a", "b")
+    u = {lab: rng.normal(size=k) for lab, k in zip(labels, n, strict=True)}
+    y = {lab: rng.normal(size=k) for lab, k in zip(labels, n, strict=True)}
+    volts = {lab: rng.uniform(0, 2, k) for lab, k in zip(labels, n, strict=True)}
+    w = np.ones(n[0])
+    w[5:9] = 0.0
+    return data.make_dataset(
+        u, y, 100.0, "displacement", "force", channels={"voltage": volts}, weights={"a": w}, periodic=["b"]
+    )
+
+
+def test_channels_weights_and_periodic_round_trip_every_format(tmp_path):
+    ds = rich()
+    assert ds.attrs["input_channels"] == "voltage"
+    assert list(ds["periodic"].values) == [False, True]
+    for ext in (".zarr", ".nc"):
+        assert data.load(data.save(ds, tmp_path / f"d{ext}")).identical(ds), ext
+    back = data.load(data.save(ds, tmp_path / "d.csv"), input_channels=["voltage"], **kinds(ds))
+    assert back.identical(ds)
+    recs = data.records(ds)
+    assert recs[0].weight is not None and recs[0].weight[6] == 0.0 and recs[1].weight is None
+    assert (recs[0].periodic, recs[1].periodic) == (False, True)
+    assert set(recs[1].channels) == {"voltage"} and recs[1].channels["voltage"].size == 30
+    assert data.describe(ds) == {
+        "input_kind": "displacement",
+        "output_kind": "force",
+        "channels": ("voltage",),
+        "lengths": {"a": 40, "b": 30},
+    }
+
+
+def test_netcdf4_files_are_read(tmp_path):
+    ds = rich()
+    path = tmp_path / "d4.nc"
+    ds.to_netcdf(path, engine="h5netcdf", format="NETCDF4")
+    assert path.read_bytes()[:4] == b"\x89HDF"  # an HDF5 file, not NetCDF3
+    assert data.load(path).identical(ds)
+
+
+def test_layout_additions_refused_naming_the_fault():
+    ds = rich()
+    bad = ds.copy(deep=True)
+    bad["weight"].values[0, 3] = -1.0
+    with pytest.raises(ValueError, match=r"'weight' is -1.0 in experiment 'a' at sample 3"):
+        data.validate(bad)
+    bad = ds.copy(deep=True)
+    bad["weight"].values[0, :40] = 0.0
+    with pytest.raises(ValueError, match="'weight' of experiment 'a' is zero everywhere"):
+        data.validate(bad)
+    bad = ds.copy(deep=True)
+    bad["voltage"].values[1, 2] = np.nan
+    with pytest.raises(ValueError, match=r"'voltage' is nan in experiment 'b' at sample 2"):
+        data.validate(bad)
+    for attr, message in (("current", "no data variable 'current'"), ("output", "channel name must be")):
+        bad = ds.copy()
+        bad.attrs["input_channels"] = attr
+        with pytest.raises(ValueError, match=message):
+            data.validate(bad)
+    with pytest.raises(ValueError, match="'periodic' must be a boolean"):
+        data.validate(ds.assign_coords(periodic=("experiment", [0.5, 1.0])))
+    with pytest.raises(ValueError, match=r"name unknown experiment\(s\) \['zz'\]"):
+        data.make_dataset(
+            {"a": [0.0, 1.0]}, {"a": [0.0, 1.0]}, 10.0, "force", "displacement", periodic=["zz"]
+        )
+
+
+def test_window_views_of_one_record():
+    ds = small((50,))
+    views = data.window_views(ds, "e0", {"first60": (0.0, 0.6), "last40": (0.6, 1.0)})
+    assert list(views["experiment"].values) == ["e0", "first60", "last40"]
+    recs = {r.label: r for r in data.records(views)}
+    assert_equal = np.testing.assert_array_equal
+    assert_equal(recs["first60"].input, recs["e0"].input)  # the whole record, simulated from its start
+    assert_equal(recs["first60"].weight, np.r_[np.ones(30), np.zeros(20)])
+    assert_equal(recs["last40"].weight, np.r_[np.zeros(30), np.ones(20)])
+    with pytest.raises(ValueError, match="must satisfy 0 <= start < stop <= 1"):
+        data.window_views(ds, "e0", {"w": (0.5, 0.4)})
+
+
+def test_epoch_time_stamps_at_10_khz_are_accepted(tmp_path):
+    """Float seconds since 1970 carry about 2e-7 s of precision: 2e-3 of a 10 kHz sample."""
+    n = 2000
+    t = 1.7e9 + np.arange(n) / 1e4
+    ds = small((n,), fs=1e4).assign_coords(time=t)
+    assert data.validate(ds) is ds
+    path = data.save(ds, tmp_path / "epoch.csv")
+    back = data.load(path, **kinds(ds))
+    assert back.attrs["fs"] == 1e4
+    np.testing.assert_array_equal(back["time"].values, t)
+    jitter = t.copy()
+    jitter[700] += 0.02e-4  # 2 % of a sample: real jitter, refused still
+    with pytest.raises(ValueError, match="'time' is not uniform: the step into sample 700"):
+        data.validate(ds.assign_coords(time=jitter))
+
+
+def degenerate(**change):
+    rng = np.random.default_rng(9)
+    u, y = rng.normal(size=100), rng.normal(size=100)
+    for key, value in change.items():
+        (u if key == "u" else y)[:] = value
+    return data.make_dataset(
+        {"a": rng.normal(size=50), "b": u}, {"a": rng.normal(size=50), "b": y}, 10.0, "force", "displacement"
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"y": 3.0}, "output of experiment 'b' is constant over its scored samples"),
+        ({"u": 0.0}, "input of experiment 'b' is zero everywhere"),
+        ({"u": 2.5}, r"input of experiment 'b' is constant \(2.5\) everywhere"),
+        ({"y": 1e300}, "output of experiment 'b' reaches 1e\\+300; values beyond 1e\\+75 overflow the cost"),
+    ],
+)
+def test_degenerate_data_refused_by_rule(change, message):
+    with pytest.raises(ValueError, match=message):
+        data.check_identifiable(degenerate(**change))
+
+
+def test_tiny_output_refused_and_labels_kept():
+    ds = degenerate()
+    ds["output"].values[1, :100] *= 1e-80
+    with pytest.raises(ValueError, match=r"output of experiment 'b' is nearly constant \(std"):
+        data.check_identifiable(ds)
+    odd = data.make_dataset(
+        {"a/b c": [0.0, 1.0, 0.5], "x" * 80: [1.0, 0.0, 2.0]},
+        {"a/b c": [1.0, 2.0, 0.0], "x" * 80: [0.0, 1.0, 3.0]},
+        10.0,
+        "force",
+        "displacement",
+    )
+    data.check_identifiable(odd)  # labels are data: any non-empty unique strings
+    assert [r.label for r in data.records(odd)] == ["a/b c", "x" * 80]
+
+
+def test_degenerate_data_refused_before_any_store(tmp_path):
+    from pipeline.config import ConfigError
+    from pipeline.sweep import run
+
+    from .test_sweep import app_for
+
+    path = data.save(degenerate(y=3.0), tmp_path / "flat.zarr")
+    app = app_for(["+sweep=identify", f"data.path={path}", "model=linear", "cluster=sync"], tmp_path / "out")
+    with pytest.raises(ConfigError, match="output of experiment 'b' is constant"):
+        run(app, progress=False)
+    assert not (tmp_path / "out" / "results.zarr").exists()
+
+
+def test_a_zarr_file_with_its_own_kinds_loads_without_a_warning(tmp_path, recwarn):
+    """Issue 16: data=file passes no CSV defaults, so a file's own kinds never draw a warning."""
+    import warnings
+
+    from pipeline.sweep import load_dataset
+
+    from .test_sweep import app_for
+
+    path = data.save(rich(), tmp_path / "motion.zarr")
+    app = app_for(["+sweep=identify", f"data.path={path}", "model=boucwen_damper"], tmp_path / "out")
+    assert app.data.input_kind is None and app.data.input_channels is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = load_dataset(app)
+    assert ds.attrs["input_kind"] == "displacement"

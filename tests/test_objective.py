@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pipeline.models import boucwen
+from pipeline.models import boucwen, get_model
 from pipeline.objective import PENALTY_WEIGHT, check_bounds, penalty, summed_cost
 
 DT = 0.004
@@ -93,3 +93,102 @@ def test_summed_cost_adds_experiments_and_fixes_parameters():
     assert fixed(boucwen.REFERENCE[free][None])[0] == 0.0
     with pytest.raises(ValueError, match="2 inputs, 1 refs"):
         summed_cost(boucwen.MODEL, inputs, refs[:1], DT)
+
+
+# ---------------------------------------------------------------------------------------------- prepared records
+
+
+def nmse_by_hand(ref, pred, w):
+    """Eq. 8 with weights, written out: 100 sum w e^2 / sum w (ref - mean_w)^2."""
+    mean = np.sum(w * ref) / np.sum(w)
+    return 100.0 * np.sum(w * (ref - pred) ** 2) / np.sum(w * (ref - mean) ** 2)
+
+
+@pytest.fixture
+def record():
+    rng = np.random.default_rng(8)
+    u = rng.standard_normal(300) * 9.92
+    ref = boucwen.simulate(boucwen.REFERENCE, u, DT) * (1 + 0.02 * rng.standard_normal(300))
+    pop = boucwen.REFERENCE * (1.0 + 0.05 * rng.standard_normal((9, 5)))
+    return u, ref, pop
+
+
+def test_prepared_cost_is_the_model_cost_bit_for_bit(record):
+    u, ref, pop = record
+    prep = boucwen.MODEL.prepare(u, DT, ref=ref)
+    assert_array_equal(prep.cost(pop), boucwen.cost(pop, u, ref, DT))
+    assert_array_equal(prep.simulate(pop), boucwen.simulate(pop, u, DT))
+    # unit weights are the unweighted sum exactly
+    assert_array_equal(
+        boucwen.MODEL.prepare(u, DT, ref=ref, weight=np.ones(u.size)).cost(pop), prep.cost(pop)
+    )
+
+
+def test_weights_mask_samples_and_windows(record):
+    u, ref, pop = record
+    w = np.ones(u.size)
+    w[100:130] = 0.0  # a clipped stretch
+    w[200:] = 0.5
+    pred = boucwen.simulate(pop, u, DT)
+    got = boucwen.cost(pop, u, ref, DT, weight=w)
+    assert_allclose(got, [nmse_by_hand(ref, p, w) for p in pred], rtol=1e-12)
+    # a masked sample may hold anything: the cost does not look at it
+    spoiled = ref.copy()
+    spoiled[110] = 1e30
+    assert_allclose(boucwen.cost(pop, u, spoiled, DT, weight=w), got, rtol=1e-12)
+    with pytest.raises(ValueError, match="weight must be"):
+        boucwen.cost(pop, u, ref, DT, weight=-w)
+
+
+def test_warmup_leaves_the_first_samples_out(record):
+    u, ref, pop = record
+    w = np.ones(u.size)
+    w[:50] = 0.0
+    assert_allclose(
+        boucwen.cost(pop, u, ref, DT, warmup=50), boucwen.cost(pop, u, ref, DT, weight=w), rtol=1e-15
+    )
+
+
+def test_periodic_record_is_scored_on_the_last_of_several_periods(record):
+    u, ref, pop = record
+    for periods in (1, 3):
+        tiled = boucwen.simulate(pop, np.tile(u, periods), DT)[:, -u.size :]
+        sim = boucwen.simulate(pop, u, DT, periodic=True, periods=periods)
+        assert_array_equal(sim, tiled)
+        want = [nmse_by_hand(ref, p, np.ones(u.size)) for p in tiled]
+        assert_allclose(boucwen.cost(pop, u, ref, DT, periodic=True, periods=periods), want, rtol=1e-12)
+    # not periodic: periods changes nothing
+    assert_array_equal(boucwen.simulate(pop, u, DT, periods=3), boucwen.simulate(pop, u, DT))
+
+
+def test_residuals_square_to_the_cost_and_score(record):
+    u, ref, pop = record
+    w = np.ones(u.size)
+    w[:40] = 0.0
+    for kw in ({}, {"weight": w}, {"periodic": True, "periods": 2}):
+        prep = boucwen.MODEL.prepare(u, DT, ref=ref, **kw)
+        r = prep.residuals(pop)
+        assert_allclose(np.sum(r**2, axis=-1), prep.cost(pop), rtol=1e-12)
+        value, fit, rmse = prep.score(pop[0])
+        assert value == pytest.approx(float(prep.cost(pop[0])), rel=1e-14)
+        assert fit == pytest.approx(100 * (1 - np.sqrt(value / 100)), rel=1e-14)
+        pred = prep.simulate(pop[0])
+        ww = kw.get("weight", np.ones(u.size))
+        assert rmse == pytest.approx(np.sqrt(np.sum(ww * (ref - pred) ** 2) / ww.sum()), rel=1e-10)
+    cost = summed_cost(boucwen.MODEL, [u, u], [ref, ref], DT, weights=[None, w])
+    assert_allclose(np.sum(cost.residuals(pop[0]) ** 2), cost(pop[:1])[0], rtol=1e-12)
+
+
+def test_summed_cost_takes_channels_kinds_and_periodic_records():
+    spencer = get_model("spencer_damper")
+    p = np.array([140, 695, 21, 3.5, 283, 2.95, 46.9, 5, 14.3, 363, 363, 301, 2, 190.0])
+    dt = 1 / 3000  # the 1997 values are stiff: RK4 needs the Dyke records' rate
+    t = np.arange(1500) * dt
+    x = np.sin(2 * np.pi * 2.5 * t)
+    volts = 1.0 + np.sin(2 * np.pi * 0.5 * t)
+    ref = spencer.simulate(p, x, dt, channels={"voltage": volts})
+    cost = summed_cost(spencer, [x], [ref], dt, channels=[{"voltage": volts}])
+    assert cost(p[None])[0] < 1e-20
+    assert summed_cost(spencer, [x], [ref], dt)(p[None])[0] > 1.0  # the voltage matters
+    with pytest.raises(ValueError, match="takes input_kind='displacement' or 'velocity'"):
+        summed_cost(spencer, [x], [ref], dt, input_kind="force")

@@ -16,5 +16,7 @@ input_hold: zoh
 periods: 3
 # samples at the start of every simulated record left out of the cost and the scores
 warmup: 0
-input_kind: force
-output_kind: displacement
+# the record's kinds and a CSV's extra input channels (null: the model's defaults; a file says its own)
+input_kind: null
+output_kind: null
+input_channels: null
