@@ -310,7 +310,7 @@ def test_validate_returns_the_dataset_and_rejects_non_datasets():
         data.validate(xr.DataArray([1.0]))
 
 
-# ---------------------------------------------------------------------------------------------- layout additions
+# ------------------------------------------------------------------------------------------- layout additions
 
 
 def rich(n=(40, 30)):

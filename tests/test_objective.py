@@ -95,7 +95,7 @@ def test_summed_cost_adds_experiments_and_fixes_parameters():
         summed_cost(boucwen.MODEL, inputs, refs[:1], DT)
 
 
-# ---------------------------------------------------------------------------------------------- prepared records
+# ------------------------------------------------------------------------------------------- prepared records
 
 
 def nmse_by_hand(ref, pred, w):
