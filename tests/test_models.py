@@ -301,3 +301,36 @@ def test_linear_input_hold_matches_solve_ivp_with_an_interpolated_input():
     assert nmse(held) > 100 * nmse(linear)  # the two holds really differ
     with pytest.raises(ValueError, match="input hold 'cubic'"):
         model.simulate(p, u, dt, hold="cubic")
+
+
+def test_vectorising_pow_exp_log_match_the_c_library():
+    """pow_pos, exp_any and log_pos (plain arithmetic on the bits, so kernels calling them vectorise)
+    against numpy over many decades, and their special values."""
+    from numba import njit
+
+    from pipeline.models._kernels import FASTMATH, exp_any, log_pos, pow_pos
+
+    @njit(fastmath=FASTMATH, error_model="numpy")
+    def run(x, y, out):
+        for i in range(x.size):
+            out[0, i] = pow_pos(x[i], y[i])
+            out[1, i] = exp_any(y[i] * 300.0)
+            out[2, i] = log_pos(x[i])
+
+    rng = np.random.default_rng(0)
+    x = 10.0 ** rng.uniform(-150, 150, 20000)
+    y = rng.uniform(-2.0, 2.0, 20000)
+    out = np.empty((3, x.size))
+    run(x, y, out)
+    want = x**y
+    ok = (want > 1e-300) & (want < 1e300)
+    assert np.max(np.abs(out[0, ok] / want[ok] - 1)) < 3e-13
+    e = np.exp(y * 300.0)
+    assert np.max(np.abs(out[1] / e - 1)) < 3e-14
+    assert np.max(np.abs(out[2] - np.log(x))) < 1e-13
+    special = np.array([0.0, -1.0, np.nan, np.inf, np.inf, 1.0])
+    ys = np.array([2.0, 2.0, 2.0, 1.5, -1.5, 0.3])
+    run(special, ys, out[:, :6])
+    assert np.isnan(out[0, :3]).all() and out[0, 3] == np.inf and out[0, 4] == 0.0 and out[0, 5] == 1.0
+    run(np.ones(3), np.array([800.0, -800.0, np.nan]) / 300.0, out[:, :3])
+    assert out[1, 0] == np.inf and out[1, 1] == 0.0 and np.isnan(out[1, 2])

@@ -58,7 +58,9 @@ def _prefer_wide_vectors() -> bool:
 #: whether this process's numba code was built with 512-bit vectors preferred (see module docstring)
 WIDE_VECTORS = _prefer_wide_vectors()
 
-from numba import njit  # noqa: E402  (after the target features are settled)
+from llvmlite import ir  # noqa: E402
+from numba import njit, types  # noqa: E402  (after the target features are settled)
+from numba.extending import intrinsic  # noqa: E402
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: a state larger than this is taken as divergence; far above any physical response here
@@ -201,3 +203,110 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
     for s in range(n_members):
         if dead[s] or not (sse[s] < np.inf):
             sse[s] = np.inf
+
+
+# --------------------------------------------------------------------------------------------------
+# pow, log and exp that vectorise
+#
+# numba compiles ``x ** y``, ``np.log`` and ``np.exp`` to calls into the C library, one member at a
+# time: a family with a free Bouc-Wen exponent then runs scalar (measured, loaded machine: 13 ns per
+# pow call, and about 75 ns per member-step for boucwen_general against 1.3 ns for linear). These
+# are plain arithmetic on the bits of the double (range reduction by the exponent, polynomials on the
+# rest), which LLVM vectorises like any other loop body: 2 ns per pow. Accuracy, measured against
+# the C library over 1e-200 .. 1e200: relative error below 2e-13 where |y log x| reaches 700, near
+# 1e-14 for the values of Bouc-Wen states; far below RK4's.
+
+
+@intrinsic
+def _bits(typingctx, x):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, b):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def log_pos(x):
+    """``log(x)`` for a finite ``x > 0`` (other values give a meaningless finite number: guard them)."""
+    b = _bits(x)
+    e = ((b >> 52) & 0x7FF) - 1023
+    m = _from_bits((b & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # x = 2^e m, m in [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    # log m = 2 atanh(s) = 2 (s + s^3/3 + ...), |s| < 0.172: to s^23 the terms fall below 1e-17
+    p = 1.0 / 23.0
+    p = p * s2 + 1.0 / 21.0
+    p = p * s2 + 1.0 / 19.0
+    p = p * s2 + 1.0 / 17.0
+    p = p * s2 + 1.0 / 15.0
+    p = p * s2 + 1.0 / 13.0
+    p = p * s2 + 1.0 / 11.0
+    p = p * s2 + 1.0 / 9.0
+    p = p * s2 + 1.0 / 7.0
+    p = p * s2 + 1.0 / 5.0
+    p = p * s2 + 1.0 / 3.0
+    p = p * s2 + 1.0
+    fe = float(e)
+    return fe * _LN2_HI + (2.0 * s * p + fe * _LN2_LO)
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def exp_any(x):
+    """``exp(x)``: ``inf`` above 709, ``0`` below -708, NaN for NaN. Branch-free (selects only), so
+    that a loop calling it vectorises."""
+    # clamped (and NaN replaced) so that the integer conversion below stays in range; selects, and
+    # no floor() call, which would stop the vectoriser in a kernel's loop
+    xc = 709.0 if x > 709.0 else x
+    xc = -708.0 if xc < -708.0 else xc
+    xc = xc if xc == xc else 0.0
+    # the nearest integer: the sum is positive, so the cast floors it (np.int64, not int(): numba
+    # lowers int() with a switch that stops the vectoriser)
+    ki = np.int64(xc * _INV_LN2 + 1024.5) - 1024
+    k = float(ki)
+    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    # exp(r), |r| <= ln(2) / 2, Taylor to r^14: the remainder is below 4e-18
+    p = 1.0 / 87178291200.0
+    p = p * r + 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    v = p * _from_bits((ki + 1023) << 52)
+    v = np.inf if x > 709.0 else v
+    v = 0.0 if x < -708.0 else v
+    return v if x == x else x
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def pow_pos(x, y):
+    """``x ** y`` for ``x > 0``; NaN for ``x <= 0`` or NaN (so a diverging state stays caught),
+    and the limits at ``x = inf``. Branch-free, like :func:`exp_any`."""
+    v = exp_any(y * log_pos(x))
+    v = v if x < np.inf else (np.inf if y > 0.0 else (0.0 if y < 0.0 else 1.0))
+    return v if x > 0.0 else np.nan

@@ -275,9 +275,14 @@ class Prepared:
         n = flat.shape[0]
         pad = -n % _kernels.LANES
         if pad:  # whole vectors: copies of the last member (valid, same cost), sliced away after
-            flat = np.concatenate([flat, np.broadcast_to(flat[-1], (pad, fam.n_params))])
+            padded = np.empty((n + pad, fam.n_params))
+            padded[:n] = flat
+            padded[n:] = flat[-1]
+            flat = padded
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # wild members give inf
-            q = np.ascontiguousarray(fam.table(flat, self.h))
+            q = fam.table(flat, self.h)
+        if not q.flags.c_contiguous:
+            q = np.ascontiguousarray(q)
         return q, n, lead
 
     def simulate_all(self, params: np.ndarray) -> np.ndarray:

@@ -19,13 +19,12 @@ derivative, a displacement by detrended integration, whose arbitrary origin ``x0
 dataset that carries both (a ``velocity`` channel beside a displacement input) is read as given.
 The force is rate-dependent only through ``c0``; the rest is rate-independent.
 
-Speed: ``|z|^(n-1)`` is a ``pow`` call, scalar, so about 20-25 ns per member-step (one state; the
-loaded 2-core machine); with ``n`` fixed at 2 a family without ``pow`` would vectorise.
+``|z|^(n-1)`` is :func:`pipeline.models._kernels.pow_pos`, so the kernel vectorises.
 """
 
 from numba import njit
 
-from pipeline.models._kernels import FASTMATH
+from pipeline.models._kernels import FASTMATH, pow_pos
 from pipeline.models.base import family
 
 PARAM_NAMES = ("c0", "k0", "x0", "alpha", "A", "beta", "gamma", "n")
@@ -36,10 +35,8 @@ def wen_rate(z, v, a, beta, gamma, n):
     """``dz/dt = A v - gamma |v| z |z|^(n-1) - beta v |z|^n``; both terms zero at ``z = 0`` for
     every ``n`` (their limit for ``n > 0``; guards ``0^(n-1) = inf`` for ``n < 1``)."""
     az = abs(z)
-    if az > 0.0:
-        pw = az ** (n - 1.0)
-        return a * v - gamma * abs(v) * (z * pw) - beta * v * (az * pw)
-    return a * v
+    pw = pow_pos(az if az > 0.0 else 1.0, n - 1.0)  # a select, not a branch: the loop vectorises
+    return a * v - gamma * abs(v) * (z * pw) - beta * v * (az * pw)
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")

@@ -8,9 +8,9 @@ linear spring and a cubic stiffness.
 
 with parameters ``[m, c, k, k3, A, alpha, beta, n]``, zero initial conditions and the displacement
 ``x`` as output (or the velocity or the acceleration: ``output_kind``); classical RK4, ``substeps``
-steps per sample, through :mod:`pipeline.models.integrate` (every input hold). Speed: the
-``|z|^(n-1)`` is a ``pow`` call, which does not vectorise, so this family runs about 75 ns per
-member-step against 1.3 ns for :mod:`pipeline.models.linear` (measured, loaded 2-core machine).
+steps per sample, through :mod:`pipeline.models.integrate` (every input hold). The
+``|z|^(n-1)`` is :func:`pipeline.models._kernels.pow_pos`, which vectorises (the C library's ``pow``
+does not: 75 ns per member-step with it, measured on the loaded 2-core machine).
 
 Special cases:
 
@@ -28,7 +28,7 @@ where every simulation starts.
 import numpy as np
 from numba import njit
 
-from pipeline.models._kernels import FASTMATH
+from pipeline.models._kernels import FASTMATH, pow_pos
 from pipeline.models.base import family
 
 PARAM_NAMES = ("m", "c", "k", "k3", "A", "alpha", "beta", "n")
@@ -72,16 +72,13 @@ def _rhs(y, u, q, m):
     v = y[1]
     z = y[2]
     az = abs(z)
-    if az > 0.0:
-        # |z|^(n-1) once; z |z|^(n-1) and |z| |z|^(n-1) = |z|^n follow by products, which for n = 2
-        # are exactly eq. 11's z |z| and z^2
-        pw = az ** (q[7, m] - 1.0)
-        zpw = z * pw
-        azn = az * pw
-    else:
-        # the limit for n > 0; guards 0^(n-1) = inf (n < 1) times z = 0
-        zpw = 0.0
-        azn = 0.0
+    # |z|^(n-1) once; z |z|^(n-1) and |z| |z|^(n-1) = |z|^n follow by products, which for n = 2
+    # are exactly eq. 11's z |z| and z^2. At z = 0 the power is taken of 1 instead, so both terms
+    # are 0 for every n (their limit for n > 0), where 0^(n-1) would be inf for n < 1; a select,
+    # not a branch, so that the member loop vectorises
+    pw = pow_pos(az if az > 0.0 else 1.0, q[7, m] - 1.0)
+    zpw = z * pw
+    azn = az * pw
     return v, _acc(y, u[0], q, m), q[4, m] * v - q[5, m] * abs(v) * zpw - q[6, m] * v * azn
 
 

@@ -27,14 +27,14 @@ Rate-independent: every rate is proportional to ``x'``, so the response depends 
 displacement path only. A quasi-static test with no time base is a record whose ``time`` counts
 load steps (``fs = 1``): with the linear hold the motion between two steps is the straight line
 (:mod:`pipeline.models.inputs`), the velocity its slope, and RK4 integrates along the measured path
-(``data.substeps`` refine it where one step crosses a large part of a loop). Scalar (``pow`` and
-``exp`` per stage).
+(``data.substeps`` refine it where one step crosses a large part of a loop). ``pow`` and ``exp``
+are :func:`pipeline.models._kernels.pow_pos` and :func:`~pipeline.models._kernels.exp_any`, which
+vectorise; a degraded ``A <= 0`` makes ``z_u`` NaN, a divergence.
 """
 
-import numpy as np
 from numba import njit
 
-from pipeline.models._kernels import FASTMATH
+from pipeline.models._kernels import FASTMATH, exp_any, pow_pos
 from pipeline.models.base import family
 
 PARAM_NAMES = (
@@ -68,19 +68,15 @@ def _rhs(y, u, q, m):
     nu = 1.0 + q[7, m] * eps
     eta = 1.0 + q[8, m] * eps
     az = abs(z)
-    if az > 0.0:
-        pw = az ** (n - 1.0)
-        zpw = z * pw
-        azn = az * pw
-    else:
-        zpw = 0.0
-        azn = 0.0
-    zu = (a / (nu * (beta + gamma))) ** (1.0 / n)
-    zeta1 = q[9, m] * (1.0 - np.exp(-q[10, m] * eps))
+    pw = pow_pos(az if az > 0.0 else 1.0, n - 1.0)  # 0 at z = 0 for every n; a select, not a branch
+    zpw = z * pw
+    azn = az * pw
+    zu = pow_pos(a / (nu * (beta + gamma)), 1.0 / n)
+    zeta1 = q[9, m] * (1.0 - exp_any(-q[10, m] * eps))
     zeta2 = (q[12, m] + q[13, m] * eps) * (q[14, m] + zeta1)
     sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
     d = z * sgn - q[11, m] * zu
-    h = 1.0 - zeta1 * np.exp(-(d * d) / (zeta2 * zeta2))
+    h = 1.0 - zeta1 * exp_any(-(d * d) / (zeta2 * zeta2))
     dz = h / eta * (a * v - nu * (beta * abs(v) * zpw + gamma * v * azn))
     return dz, z * v
 

@@ -24,7 +24,8 @@ values (cm, N, s, V): ``c0a 21.0, c0b 3.50, k0 46.9, c1a 283, c1b 2.95, k1 5.00,
 ``conf/model/spencer_damper.yaml``). The velocity or displacement the record lacks is derived as in
 :mod:`pipeline.models.inputs`.
 
-Speed: one ``pow`` per stage (scalar), about 25-30 ns per member-step on the loaded 2-core machine.
+The 1997 values are stiff for RK4 below about 2 kHz (``gamma |x' - y'| |z|`` near 3500 / s at
+15 cm/s): give lower-rate records ``data.substeps``.
 """
 
 from numba import njit
