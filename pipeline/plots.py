@@ -217,13 +217,18 @@ def _fit_predictions(ds: xr.Dataset, study: str):
         model = get_model(str(sub.model.values[i]))
         best = sub.best_params.isel(run=i, generation=-1).sel(param=list(model.param_names)).values
         preds = {}
+        # a family of the registry reads the record's kinds (a damper's velocity input); the store
+        # keeps no extra channels, weights or periodic flags, so those figures are simulated without
+        kinds = {k: ds.attrs[k] for k in ("input_kind", "output_kind") if k in ds.attrs and model.prepare}
         for e in ds.experiment.values:
             n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else ds.sizes["time"]
             u = ds.data_input.sel(experiment=e).values[:n]
             preds[str(e)] = (
                 u,
                 ds.data_output.sel(experiment=e).values[:n],
-                model.simulate(best, u, dt, substeps=substeps, hold=str(ds.attrs.get("input_hold", "zoh"))),
+                model.simulate(
+                    best, u, dt, substeps=substeps, hold=str(ds.attrs.get("input_hold", "zoh")), **kinds
+                ),
             )
         out[fit] = (str(sub.fitted_on.values[i]), preds)
     return out

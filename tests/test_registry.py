@@ -153,3 +153,31 @@ def test_the_toy_family_is_fitted_through_the_command_line(toy, tmp_path):
     best = ds.best_params.isel(generation=-1).sel(run=ds.run_key.values[0]).values
     np.testing.assert_allclose(best, TRUE, rtol=1e-3)
     assert float(ds.mse.max()) < 1e-4  # every experiment, every fit (leave-one-out included)
+
+
+def test_check_data_names_what_differs():
+    damper = get_model("spencer_damper")
+    damper.check_data("velocity", "force", (), {"a": 10})  # voltage is optional, velocity derivable
+    with pytest.raises(ValueError, match="takes input_kind='displacement' or 'velocity' but the dataset"):
+        damper.check_data("force", "force")
+    with pytest.raises(
+        ValueError, match="takes output_kind='force' but the dataset has output_kind='velocity'"
+    ):
+        damper.check_data("displacement", "velocity")
+    with pytest.raises(ValueError, match="experiment 'short' has 1 samples; model 'bwbn' needs at least 2"):
+        get_model("bwbn").check_data("displacement", "force", (), {"short": 1})
+    assert get_model("bwbn").rate_independent and not get_model("dahl").rate_independent
+
+
+def test_data_settings_are_checked(tmp_path):
+    from pipeline.config import ConfigError, compose_app
+
+    for override, message in (
+        ("data.input_hold=cubic", "is not one of zoh, linear, bandlimited"),
+        ("data.periods=0", "data.periods must be an integer of at least 1"),
+        ("data.warmup=-1", "data.warmup must be an integer of at least 0"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            compose_app([override], tmp_path)
+    app = compose_app(["data.input_hold=bandlimited", "data.periods=2", "data.warmup=10"], tmp_path)
+    assert (app.data.input_hold, app.data.periods, app.data.warmup) == ("bandlimited", 2, 10)

@@ -87,7 +87,15 @@ def test_bad_data_file_is_refused_naming_the_sample(tmp_path):
     rows[20] = "a,0.076,nan,0.5"
     csv.write_text("\n".join(rows) + "\n")
     proc = subprocess.run(
-        [*CLI, "+sweep=identify", f"data.path={csv}", "model=linear", f"hydra.run.dir={tmp_path / 'out'}"],
+        [
+            *CLI,
+            "+sweep=identify",
+            f"data.path={csv}",
+            "data.input_kind=force",  # a CSV cannot carry its kinds
+            "data.output_kind=displacement",
+            "model=linear",
+            f"hydra.run.dir={tmp_path / 'out'}",
+        ],
         cwd=REPO,
         capture_output=True,
         text=True,
