@@ -350,7 +350,9 @@ def identifiability(
     weak = []
     for k in range(1, min(n_weak, n_params) + 1):
         v = vt[-k]
-        v = v * np.sign(v[np.argmax(np.abs(v))])  # fix the SVD's sign freedom: largest part positive
+        # fix the SVD's sign freedom: the largest part positive, the first of parts equal to rounding
+        big = np.flatnonzero(np.abs(v) >= np.max(np.abs(v)) * (1.0 - 1e-9))[0]
+        v = v * np.sign(v[big])
         weak.append({"singular_value": float(s[-k]), "vector": dict(zip(names, v.tolist(), strict=True))})
     cov = crb_from_sensitivity(S, 1.0) if np.all(norms > 0) else np.full((n_params, n_params), np.nan)
     sd = np.sqrt(np.diag(cov))
