@@ -2,8 +2,10 @@
 #   F = c0 v + k0 (x - x0) + alpha z,  z' = A v - gamma |v| z |z|^(n-1) - beta v |z|^n  (Spencer's names)
 # A is redundant with alpha and fixed at 1: z is then a displacement, (1/(beta+gamma))^(1/n) its bound.
 # Boxes for damper records in cm or mm, cm/s or mm/s and N (Keio, Labcontrol); references near a quick
-# fit of the Keio estimation record (force sign flipped). beta < 0 (a softer loading branch, |beta| <= gamma)
-# needs `scale: linear` with a negative lower bound: on the Keio record it fits better (2.8 % against 3.2 %).
+# fit of the Keio estimation record with its force sign flipped: that record's force opposes the velocity
+# (its sign convention), which a positive alpha cannot follow; a loader or +sweep file flips it.
+# beta < 0 (a softer loading branch, |beta| <= gamma) needs `scale: linear` with a negative lower bound:
+# on the Keio record it fits better (2.8 % against 3.2 % on the validation part, quick fits).
 name: boucwen_damper
 params:
   c0:    {reference: 1.3,   lower: -100.0, upper: 100.0, free: true}
