@@ -184,6 +184,8 @@ StudySchema = schema_of(
 @dataclass
 class ModelSchema:
     name: str = "???"
+    #: the module that defines a family outside the package (empty: the package's own)
+    module: str = ""
     params: dict[str, ParamSchema] = field(default_factory=dict)
 
 
@@ -363,9 +365,12 @@ def build(cls: type, values: dict[str, Any], key: str) -> Any:
 
 def _model_config(tree: dict, key: str = "model") -> ModelConfig:
     name = tree["name"]
+    module = tree.get("module") or ""
     try:
-        model = get_model(name)
-    except KeyError:
+        model = get_model(name, module=module or None)
+    except KeyError as err:
+        if module:
+            raise ConfigError(f"model={name!r} (module {module!r}): {err.args[0]}") from None
         raise ConfigError(f"model={name!r} is not a known model; known: {', '.join(model_names())}") from None
     params = tree.get("params") or {}
     unknown = [p for p in params if p not in model.param_names]
@@ -385,7 +390,7 @@ def _model_config(tree: dict, key: str = "model") -> ModelConfig:
         raise ConfigError(str(err)) from None
     if not any(columns["free"]):
         raise ConfigError(f"model {name!r}: every parameter is fixed (free: false); nothing to identify")
-    return ModelConfig(name=name, param_names=tuple(model.param_names), **columns)
+    return ModelConfig(name=name, param_names=tuple(model.param_names), module=str(module), **columns)
 
 
 def _de_config(values: dict, key: str = "de") -> DEConfig:

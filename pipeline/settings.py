@@ -52,7 +52,7 @@ class ParamConfig:
 class ModelConfig:
     """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``.
 
-    Every field after ``param_names`` is the column of one :class:`ParamConfig` field."""
+    ``reference`` to ``free`` are the columns of the :class:`ParamConfig` fields, one entry per parameter."""
 
     name: str
     param_names: tuple[str, ...]
@@ -60,6 +60,8 @@ class ModelConfig:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     free: tuple[bool, ...]
+    #: the module that defines a family outside the package ("" for the package's own)
+    module: str = ""
 
 
 @dataclass(frozen=True)
@@ -72,10 +74,17 @@ class DataConfig:
     force_rms: float = checked(9.92, gt=0)
     seed: int = 0
     substeps: int = checked(1, ge=1)
-    #: how the model integrates between input samples: "zoh" (held) or "linear" (interpolated)
+    #: the input between samples: "zoh" (held), "linear" (interpolated) or "bandlimited"
     input_hold: str = "zoh"
-    input_kind: str = "force"
-    output_kind: str = "displacement"
+    #: the record's kinds (a dataset file carries its own; None: the model's defaults)
+    input_kind: str | None = None
+    output_kind: str | None = None
+    #: the CSV columns that are extra input channels (a CSV cannot name them; Zarr and NetCDF do)
+    input_channels: tuple[str, ...] | None = None
+    #: periods simulated for an experiment marked periodic; it is scored on the last
+    periods: int = checked(3, ge=1)
+    #: samples at the start of every simulated record left out of the cost and the scores
+    warmup: int = checked(0, ge=0)
 
     @property
     def dt(self) -> float:

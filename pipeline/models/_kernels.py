@@ -1,8 +1,11 @@
-"""Numba kernels: plain loops writing into preallocated arrays, no validation.
+"""Numba kernel settings and the hand-written Bouc-Wen kernels: plain loops writing into
+preallocated arrays, no validation.
 
-The Python wrappers in :mod:`pipeline.models` validate and allocate. Every kernel here integrates
-with classical fourth-order Runge-Kutta, the input held constant over each sample interval
-(zero-order hold), which is also how the data are generated, so model and data share one input hold.
+Every model integrates through the one population kernel of :mod:`pipeline.models.integrate`; the
+paper's model (:mod:`pipeline.models.boucwen`) gives it the folded RK4 step :func:`bw_rk4_stages`
+defined here. The three hand-written kernels below hold the input over each sample and integrate
+that same step: they are the references the integrator is tested against bit for bit
+(``tests/test_models.py``) and the speed it is benchmarked against (:mod:`pipeline.bench`).
 
 ``FASTMATH`` deliberately omits ``nnan`` and ``ninf``: with them LLVM may delete the finiteness
 guards that turn a diverging member into ``+inf`` (a trap met while planning).
@@ -55,7 +58,9 @@ def _prefer_wide_vectors() -> bool:
 #: whether this process's numba code was built with 512-bit vectors preferred (see module docstring)
 WIDE_VECTORS = _prefer_wide_vectors()
 
-from numba import njit  # noqa: E402  (after the target features are settled)
+from llvmlite import ir  # noqa: E402
+from numba import njit, types  # noqa: E402  (after the target features are settled)
+from numba.extending import intrinsic  # noqa: E402
 
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: a state larger than this is taken as divergence; far above any physical response here
@@ -67,36 +72,27 @@ LANES = 8
 
 
 @njit(inline="always", fastmath=FASTMATH)
-def _bw_rhs(v, z, f, minv, c, alpha, beta, a):
-    # eq. 11: x' = v, v' = (f - c v - z)/m, z' = -alpha |v| z |z| - beta v z^2 + A v, the last
-    # written v (A - beta z^2) - alpha z |v z|: the same value in fewer operations and with a
-    # shorter dependency chain (faster in both the scalar and the population kernels)
-    dv = (f - c * v - z) * minv
-    dz = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
-    return dv, dz
-
-
-@njit(inline="always", fastmath=FASTMATH)
-def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
+def bw_rk4_stages(x, v, z, f0, fm, f1, h, hhm, hm, h6m, c, alpha, beta, a):
     # One RK4 step of eq. 11 with 1/m folded into the stage weights (hhm = h/(2m), hm = h/m,
-    # h6m = h/(6m)), so the stages carry the force balance g = m v' and skip four multiplies.
+    # h6m = h/(6m)), so the stages carry the force balance g = m v' and skip four multiplies; the
+    # force at the start, middle and end of the step (f0, fm, f1: one value for a held input).
     # 77 flops as written (abs not counted): 4 x 11 in the right-hand sides, 12 in the stage
     # arguments, 21 in the final combination; pipeline.bench uses this count.
     hh = 0.5 * h
     h6 = h / 6.0
-    g1 = f - c * v - z
+    g1 = f0 - c * v - z
     dz1 = v * (a - beta * (z * z)) - alpha * (z * abs(v * z))
     v2 = v + hhm * g1
     z2 = z + hh * dz1
-    g2 = f - c * v2 - z2
+    g2 = fm - c * v2 - z2
     dz2 = v2 * (a - beta * (z2 * z2)) - alpha * (z2 * abs(v2 * z2))
     v3 = v + hhm * g2
     z3 = z + hh * dz2
-    g3 = f - c * v3 - z3
+    g3 = fm - c * v3 - z3
     dz3 = v3 * (a - beta * (z3 * z3)) - alpha * (z3 * abs(v3 * z3))
     v4 = v + hm * g3
     z4 = z + h * dz3
-    g4 = f - c * v4 - z4
+    g4 = f1 - c * v4 - z4
     dz4 = v4 * (a - beta * (z4 * z4)) - alpha * (z4 * abs(v4 * z4))
     x = x + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
     v = v + h6m * (g1 + 2.0 * g2 + 2.0 * g3 + g4)
@@ -105,8 +101,9 @@ def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
 
 
 @njit(inline="always", fastmath=FASTMATH)
-def _bw_rk4(x, v, z, f, h, minv, c, alpha, beta, a):
-    return _bw_rk4_folded(x, v, z, f, h, (0.5 * h) * minv, h * minv, (h / 6.0) * minv, c, alpha, beta, a)
+def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
+    # the input held over the step (the hand-written kernels below)
+    return bw_rk4_stages(x, v, z, f, f, f, h, hhm, hm, h6m, c, alpha, beta, a)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -208,54 +205,108 @@ def boucwen_sse_population(pt, u, ref, dt, substeps, sse):
             sse[s] = np.inf
 
 
-@njit(fastmath=FASTMATH)
-def generic_simulate(rhs, readout, n_states, params, u, dt, substeps, hold, out):
-    """Any model given by ``rhs(y, p, f, dy)`` and ``readout(y, p, f) -> float``; member-outer loop.
+# --------------------------------------------------------------------------------------------------
+# pow, log and exp that vectorise
+#
+# numba compiles ``x ** y``, ``np.log`` and ``np.exp`` to calls into the C library, one member at a
+# time: a family with a free Bouc-Wen exponent then runs scalar (measured, loaded machine: 13 ns per
+# pow call, and about 75 ns per member-step for boucwen_general against 1.3 ns for linear). These
+# are plain arithmetic on the bits of the double (range reduction by the exponent, polynomials on the
+# rest), which LLVM vectorises like any other loop body: 2 ns per pow. Accuracy, measured against
+# the C library over 1e-200 .. 1e200: relative error below 2e-13 where |y log x| reaches 700, near
+# 1e-14 for the values of Bouc-Wen states; far below RK4's.
 
-    ``params`` is (S, P) and ``out`` is (S, N); after a divergence the rest of the row is ``+inf``.
-    ``hold`` 0 holds the input over each sample (zero-order hold); 1 interpolates it linearly
-    between samples (first-order hold), the RK4 stages taking it at their own times, which suits
-    records of a continuous input sampled without a hold (the Bouc-Wen benchmark's, for one).
-    Slower than the specialised Bouc-Wen kernels but lets one integrator serve every model.
-    """
-    h = dt / substeps
-    hh = 0.5 * h
-    h6 = h / 6.0
-    n_samples = u.shape[0]
-    y = np.empty(n_states)
-    yt = np.empty(n_states)
-    k1 = np.empty(n_states)
-    k2 = np.empty(n_states)
-    k3 = np.empty(n_states)
-    k4 = np.empty(n_states)
-    for s in range(params.shape[0]):
-        p = params[s]
-        y[:] = 0.0
-        for i in range(n_samples):
-            out[s, i] = readout(y, p, u[i])
-            if i == n_samples - 1:
-                break
-            slope = (u[i + 1] - u[i]) / substeps if hold == 1 else 0.0
-            for sub in range(substeps):
-                f0 = u[i] + sub * slope
-                fm = f0 + 0.5 * slope
-                f1 = f0 + slope
-                rhs(y, p, f0, k1)
-                for j in range(n_states):
-                    yt[j] = y[j] + hh * k1[j]
-                rhs(yt, p, fm, k2)
-                for j in range(n_states):
-                    yt[j] = y[j] + hh * k2[j]
-                rhs(yt, p, fm, k3)
-                for j in range(n_states):
-                    yt[j] = y[j] + h * k3[j]
-                rhs(yt, p, f1, k4)
-                for j in range(n_states):
-                    y[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            ok = True
-            for j in range(n_states):
-                if not abs(y[j]) < DIVERGED:
-                    ok = False
-            if not ok:
-                out[s, i + 1 :] = np.inf
-                break
+
+@intrinsic
+def _bits(typingctx, x):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, b):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.4426950408889634
+_SQRT2 = 1.4142135623730951
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def log_pos(x):
+    """``log(x)`` for a finite ``x > 0`` (other values give a meaningless finite number: guard them)."""
+    b = _bits(x)
+    e = ((b >> 52) & 0x7FF) - 1023
+    m = _from_bits((b & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # x = 2^e m, m in [1, 2)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    # log m = 2 atanh(s) = 2 (s + s^3/3 + ...), |s| < 0.172: to s^23 the terms fall below 1e-17
+    p = 1.0 / 23.0
+    p = p * s2 + 1.0 / 21.0
+    p = p * s2 + 1.0 / 19.0
+    p = p * s2 + 1.0 / 17.0
+    p = p * s2 + 1.0 / 15.0
+    p = p * s2 + 1.0 / 13.0
+    p = p * s2 + 1.0 / 11.0
+    p = p * s2 + 1.0 / 9.0
+    p = p * s2 + 1.0 / 7.0
+    p = p * s2 + 1.0 / 5.0
+    p = p * s2 + 1.0 / 3.0
+    p = p * s2 + 1.0
+    fe = float(e)
+    return fe * _LN2_HI + (2.0 * s * p + fe * _LN2_LO)
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def exp_any(x):
+    """``exp(x)``: ``inf`` above 709, ``0`` below -708, NaN for NaN. Branch-free (selects only), so
+    that a loop calling it vectorises."""
+    # clamped (and NaN replaced) so that the integer conversion below stays in range; selects, and
+    # no floor() call, which would stop the vectoriser in a kernel's loop
+    xc = 709.0 if x > 709.0 else x
+    xc = -708.0 if xc < -708.0 else xc
+    xc = xc if xc == xc else 0.0
+    # the nearest integer: the sum is positive, so the cast floors it (np.int64, not int(): numba
+    # lowers int() with a switch that stops the vectoriser)
+    ki = np.int64(xc * _INV_LN2 + 1024.5) - 1024
+    k = float(ki)
+    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    # exp(r), |r| <= ln(2) / 2, Taylor to r^14: the remainder is below 4e-18
+    p = 1.0 / 87178291200.0
+    p = p * r + 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    v = p * _from_bits((ki + 1023) << 52)
+    v = np.inf if x > 709.0 else v
+    v = 0.0 if x < -708.0 else v
+    return v if x == x else x
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def pow_pos(x, y):
+    """``x ** y`` for ``x > 0``; NaN for ``x <= 0`` or NaN (so a diverging state stays caught),
+    and the limits at ``x = inf``. Branch-free, like :func:`exp_any`."""
+    v = exp_any(y * log_pos(x))
+    v = v if x < np.inf else (np.inf if y > 0.0 else (0.0 if y < 0.0 else 1.0))
+    return v if x > 0.0 else np.nan
