@@ -58,6 +58,29 @@ def test_fixed_strategies_replay_their_recorded_histories(strategy, case):
     assert res.history.F is None and res.history.CR is None
 
 
+# Recorded with pipeline/de.py's numpy generation loop, before the loop was compiled: the digest
+# of the histories above, then of every member's F and CR.
+FROZEN_JDE_HISTORIES = {
+    "penalty": "2412d67e5aa5fedd810dfa88c17b0084c08a3ddca297d3f9397b15fa946b2700",
+    "no_penalty": "b3acbac2c89ba091da31f487013ae9c750ee4d85559c72b6ce6b2bf21e904f55",
+    "init": "5148ebb213fe8474c1c2c5bb16a5ddb634f390827ecf4a7ce67a91daebc62dfc",
+}
+
+
+@pytest.mark.parametrize("case", list(FROZEN_JDE_HISTORIES))
+def test_jde_replays_its_recorded_histories(case):
+    kw = {"pop_size": 12, "generations": 25, "F": 0.9, "CR": 0.5, "strategy": "jde"}
+    if case == "init":
+        kw.update(rng=123, init=np.random.default_rng(7).uniform(-3.0, 3.0, (12, 3)))
+    else:
+        kw.update(rng=np.random.default_rng(20010), penalty=case == "penalty")
+    res = differential_evolution(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), **kw)
+    h = hashlib.sha256(history_digest(res).encode())
+    for a in (res.history.F, res.history.CR):
+        h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
+    assert h.hexdigest() == FROZEN_JDE_HISTORIES[case]
+
+
 def run_jde(cost=sphere, d=3, **kw):
     kw = {"pop_size": 10, "generations": 20, "F": 0.5, "CR": 0.9, "rng": 1, "strategy": "jde", **kw}
     return differential_evolution(cost, np.full(d, -5.0), np.full(d, 5.0), **kw)
