@@ -6,7 +6,7 @@ import time
 from dataclasses import replace
 
 from pipeline.config import AppConfig
-from pipeline.results import open_results
+from pipeline.results import final_estimate, open_results
 from pipeline.store import StoreError
 from pipeline.sweep import run
 
@@ -18,16 +18,22 @@ class UserError(RuntimeError):
 
 
 def _print_single(store_path, app: AppConfig, wall: float) -> None:
-    ds = open_results(store_path).isel(run=0)
-    best = ds["best_params"].isel(generation=-1).values
+    all_runs = open_results(store_path)
+    ds, fin = all_runs.isel(run=0), final_estimate(all_runs).isel(run=0)
+    best = fin["final_params"].values
     ref = ds["true_params"].values
     print(f"{'param':>8} {'reference':>12} {'estimate':>14} {'error %':>10}")
     for name, r, b in zip(ds.param.values, ref, best, strict=True):
         print(f"{name:>8} {r:12.6g} {b:14.8g} {100 * (b - r) / abs(r):10.2e}")
     print(
-        f"MSE (eq. 8): {float(ds.best_cost.isel(generation=-1)):.3e} %   "
+        f"MSE (eq. 8): {float(fin.final_cost):.3e} %   "
         f"evaluations: {int(ds.n_evals)}   DE wall time: {float(ds.wall_time):.2f} s   total: {wall:.1f} s"
     )
+    if bool(fin.polished):
+        print(
+            f"refined from DE's {float(fin.de_cost):.3e} % by {int(ds.polish_n_evals)} more evaluations "
+            f"in {float(ds.polish_wall_time):.2f} s"
+        )
 
 
 def run_app(app: AppConfig) -> None:

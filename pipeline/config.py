@@ -72,7 +72,17 @@ def _model_config(node: DictConfig) -> ModelConfig:
 
 
 def _de_config(node: Any) -> DEConfig:
+    unknown = set(node) - set(DEConfig.__dataclass_fields__)
+    if unknown:
+        raise ConfigError(f"de has unknown keys {sorted(unknown)}")
     de = DEConfig(**{k: node[k] for k in node})
+    for key in ("penalty", "polish"):
+        if not isinstance(getattr(de, key), bool):
+            raise ConfigError(f"de.{key} must be true or false; got {getattr(de, key)!r}")
+    if isinstance(de.polish_max_nfev, bool) or not (
+        isinstance(de.polish_max_nfev, int) and de.polish_max_nfev >= 1
+    ):
+        raise ConfigError(f"de.polish_max_nfev must be a positive integer; got {de.polish_max_nfev!r}")
     try:
         check_settings(de.pop_size, de.generations, de.F, de.CR, de.strategy)
     except ValueError as err:

@@ -54,6 +54,17 @@ def penalty(params: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndar
     return PENALTY_WEIGHT * np.sum(below + above, axis=-1)
 
 
+def full_vectors(pop: np.ndarray, full_params: np.ndarray | None, free: np.ndarray | None) -> np.ndarray:
+    """Members over all of a model's parameters: the ``free`` ones (a boolean mask) from ``pop
+    (..., D_free)``, the fixed ones from ``full_params``; ``pop`` itself when every one is free."""
+    if free is None or np.all(free):
+        return pop
+    base = np.asarray(full_params, dtype=float)
+    full = np.broadcast_to(base, (*np.shape(pop)[:-1], base.size)).copy()
+    full[..., np.asarray(free, dtype=bool)] = pop
+    return full
+
+
 def summed_cost(
     model: Model,
     inputs: Sequence[np.ndarray],

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import xarray as xr
 
 from pipeline.schema import STATUS_DONE
@@ -52,3 +53,49 @@ def final_summary(ds: xr.Dataset) -> xr.Dataset:
     present = [v for v in SUMMARY_VARIABLES if v in ds]
     out = ds[present].drop_vars([c for c in ds.coords if c not in ds[present].coords], errors="ignore")
     return out.isel(generation=-1).load()
+
+
+def final_estimate(ds: xr.Dataset) -> xr.Dataset:
+    """Each run's final estimate, by the one rule of the package: the locally refined vector where
+    refining lowered DE's best cost (:func:`pipeline.polish.polish_accepted`), else DE's best.
+
+    Parameters
+    ----------
+    ds : a results store (or a selection of its runs).
+
+    Returns
+    -------
+    xarray.Dataset in memory with ``final_params (run, param)``, ``final_cost (run)``, ``polished
+    (run)`` and DE's own best, ``de_params (run, param)`` and ``de_cost (run)`` (penalty included).
+    The per-run ``mse``, ``fit_percent`` and ``mse_clean`` describe the final estimate.
+    """
+    from pipeline.polish import polish_accepted
+
+    # DE's best from the final population: unlike the history's last generation it is never
+    # padding, whatever the generations of the store's other runs
+    costs = np.asarray(ds["final_costs"].values, dtype=float)
+    costs[np.isnan(costs)] = np.inf
+    pick = np.argmin(costs, axis=1) if costs.size else np.zeros(0, dtype=int)
+    rows = np.arange(costs.shape[0])
+    run_coords = {c: ds[c] for c in ds["final_costs"].coords if ds[c].dims == ("run",)}
+    de_cost = costs[rows, pick]
+    de_params = np.asarray(ds["final_population"].transpose("run", "member", "param").values)[rows, pick]
+    if "polish_cost" in ds:
+        polish_cost = np.asarray(ds["polish_cost"].values, dtype=float)
+        polished = polish_accepted(de_cost, polish_cost)
+        polish_params = np.asarray(ds["polish_params"].transpose("run", "param").values)
+        final_params = np.where(polished[:, None], polish_params, de_params)
+        final_cost = np.where(polished, polish_cost, de_cost)
+    else:  # a store written before the refinement existed
+        polished = np.zeros(de_cost.shape, dtype=bool)
+        final_params, final_cost = de_params, de_cost
+    return xr.Dataset(
+        {
+            "final_params": (("run", "param"), final_params),
+            "final_cost": ("run", final_cost),
+            "polished": ("run", polished),
+            "de_params": (("run", "param"), de_params),
+            "de_cost": ("run", de_cost),
+        },
+        coords={**run_coords, "param": ds["param"].values},
+    )

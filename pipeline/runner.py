@@ -16,8 +16,9 @@ from pipeline.de import differential_evolution
 from pipeline.models import get_model
 from pipeline.models.base import mse
 from pipeline.noise import scaled_noise
-from pipeline.objective import penalty, summed_cost
-from pipeline.schema import STATUS_DONE
+from pipeline.objective import full_vectors, penalty, summed_cost
+from pipeline.polish import polish, polish_accepted, residual_function
+from pipeline.schema import POLISH_VARIABLES, STATUS_DONE
 from pipeline.settings import DataConfig, DEConfig
 from pipeline.signals import gaussian_force
 
@@ -101,6 +102,11 @@ def de_rng(spec: RunSpec) -> np.random.Generator:
     return np.random.default_rng([spec.root_seed, _DE_TAG, key_entropy(spec.key)])
 
 
+def nan_polish(n_params: int) -> dict[str, object]:
+    """The polish record of a run that was not refined."""
+    return {k: np.full(n_params, np.nan) if "param" in d else np.nan for k, d in POLISH_VARIABLES.items()}
+
+
 def run_one(spec: RunSpec) -> xr.Dataset:
     """Run one DE identification and return it as a one-run dataset in the :mod:`pipeline.schema` layout.
 
@@ -147,12 +153,33 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         init=None if spec.init is None else np.asarray(spec.init)[:, free],
     )
 
-    def full(x: np.ndarray) -> np.ndarray:
-        out = np.broadcast_to(full_true, (*x.shape[:-1], full_true.size)).copy()
-        out[..., free] = x
-        return out
+    full = lambda x: full_vectors(x, full_true, free)  # noqa: E731 - free vectors to full ones
 
+    refined = nan_polish(full_true.size)
     best = full(res.best)
+    if spec.de.polish:
+        residuals = residual_function(
+            model,
+            fit_inputs,
+            fit_refs,
+            spec.data.dt,
+            substeps=spec.data.substeps,
+            hold=spec.data.input_hold,
+            full_params=full_true,
+            free=free,
+        )
+        pol = polish(
+            residuals, res.best, lower[free], upper[free], cost=cost, max_nfev=spec.de.polish_max_nfev
+        )
+        refined = {
+            "polish_cost": pol.cost,
+            "polish_params": full(pol.x),
+            "polish_n_evals": pol.n_evals,
+            "polish_wall_time": pol.wall_time,
+            "polish_status": pol.status,
+        }
+        if polish_accepted(res.best_cost, pol.cost):
+            best = full(pol.x)  # the final estimate, which mse, fit_percent and mse_clean describe
     if spec.records is None:
         records = {
             "input": (("run", "time"), u[None]),
@@ -209,6 +236,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             "lower": (("run", "param"), one(lower)),
             "upper": (("run", "param"), one(upper)),
             "true_params": (("run", "param"), one(stored_truth)),
+            **{k: (POLISH_VARIABLES[k], one(v)) for k, v in refined.items()},
             **records,
         },
         coords={**run_coords, "param": ("param", list(spec.param_names))},

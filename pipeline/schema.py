@@ -22,6 +22,21 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "true_params": ("run", "param"),
 }
 
+#: the local refinement of DE's best (``de.polish``, :mod:`pipeline.polish`), NaN where it did not
+#: run: its cost (the DE objective), vector, member simulations, seconds, and how it ended
+#: (:data:`pipeline.polish.STATUS_NOT_FINITE` or ``scipy.optimize.least_squares``'s status). A run's
+#: final estimate is the refined vector where ``polish_cost`` is below DE's best cost, else DE's best
+#: (:func:`pipeline.results.final_estimate`); ``mse``, ``fit_percent`` and ``mse_clean`` describe
+#: the final estimate
+POLISH_VARIABLES: dict[str, tuple[str, ...]] = {
+    "polish_cost": ("run",),
+    "polish_params": ("run", "param"),
+    "polish_n_evals": ("run",),
+    "polish_wall_time": ("run",),
+    "polish_status": ("run",),
+}
+VARIABLES.update(POLISH_VARIABLES)
+
 #: runs on simulated records also store the record, the noise-free response and the clean MSE
 SIMULATED_VARIABLES: dict[str, tuple[str, ...]] = {
     "input": ("run", "time"),

@@ -53,6 +53,10 @@ class DEConfig:
     CR: float = 0.9
     strategy: str = "rand1bin"
     penalty: bool = True
+    #: refine DE's best by bounded least squares on the same objective (pipeline/polish.py)
+    polish: bool = False
+    #: the refinement's budget of residual evaluations (Jacobians not counted)
+    polish_max_nfev: int = 200
 
 
 @dataclass(frozen=True)

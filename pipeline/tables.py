@@ -351,3 +351,50 @@ def de_settings_table(ds: xr.Dataset, study: str, target: float = SUCCESS_MSE) -
             }
         )
     return pd.DataFrame(rows).set_index("setting")
+
+
+def polish_table(ds: xr.Dataset) -> pd.DataFrame:
+    """DE alone against DE followed by the local refinement (``de.polish=true``), on the same runs.
+
+    Each refined run holds both stages: DE's best (its cost, ``n_evals`` members, its wall time
+    ``wall_time - polish_wall_time``) and the final estimate after refinement
+    (:func:`pipeline.results.final_estimate`: ``n_evals + polish_n_evals`` members, ``wall_time``).
+    Per group of runs (study, noise kind, NSR, stage and fit, where the store has them): the number
+    of runs, the share whose final estimate is the refined one, and for each stage the median
+    evaluations and wall time, and the median and best fitted MSE (eq. 8 summed over the fitted
+    experiments, percent). Runs that were not refined are left out; empty when none was.
+    """
+    from pipeline.results import final_estimate
+
+    cols = [c for c in ("study", "noise_kind", "nsr", "stage", "fitted_on", "experiment") if c in ds.coords]
+    done = np.isfinite(np.asarray(ds["polish_status"].values, dtype=float)) if "polish_status" in ds else []
+    if not np.any(done):
+        return pd.DataFrame()
+    sub = ds.isel(run=np.flatnonzero(done))
+    fin = final_estimate(sub)
+    frame = pd.DataFrame({c: sub[c].values for c in cols})
+    frame["polished"] = fin.polished.values
+    frame["evals_de"] = sub.n_evals.values.astype(float)
+    frame["evals_total"] = frame["evals_de"] + sub.polish_n_evals.values
+    frame["wall_de_s"] = sub.wall_time.values - sub.polish_wall_time.values
+    frame["wall_total_s"] = sub.wall_time.values
+    frame["mse_de"] = fin.de_cost.values
+    frame["mse_final"] = fin.final_cost.values
+    groups = frame.groupby(cols, sort=False) if cols else frame.groupby(np.zeros(len(frame)))
+    table = groups.agg(
+        runs=("polished", "size"),
+        polished_share=("polished", "mean"),
+        evals_de=("evals_de", "median"),
+        evals_total=("evals_total", "median"),
+        wall_de_s=("wall_de_s", "median"),
+        wall_total_s=("wall_total_s", "median"),
+        mse_de_median=("mse_de", "median"),
+        mse_final_median=("mse_final", "median"),
+        mse_de_best=("mse_de", "min"),
+        mse_final_best=("mse_final", "min"),
+    )
+    # a column that is the same for every group says nothing here
+    flat = [n for n in table.index.names if n is not None and table.index.get_level_values(n).nunique() == 1]
+    if 0 < len(flat) < table.index.nlevels:
+        table = table.droplevel(flat)
+    return table

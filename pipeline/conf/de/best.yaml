@@ -4,3 +4,5 @@ F: 0.5
 CR: 0.9
 strategy: best1bin
 penalty: true
+polish: false
+polish_max_nfev: 200

@@ -5,3 +5,5 @@ F: 0.5
 CR: 0.9
 strategy: rand1bin
 penalty: true
+polish: false
+polish_max_nfev: 200

@@ -5,3 +5,5 @@ F: 0.5
 CR: 0.9
 strategy: jde
 penalty: true
+polish: false
+polish_max_nfev: 200

@@ -5,3 +5,5 @@ F: 0.9
 CR: 0.5
 strategy: rand1bin
 penalty: true
+polish: false
+polish_max_nfev: 200
