@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from pipeline.de import check_settings
 from pipeline.models import get_model, model_names
 from pipeline.models.base import HOLDS
-from pipeline.objective import check_bounds
+from pipeline.search import SCALES, SearchBox
 from pipeline.settings import (
     AppConfig,
     ClusterConfig,
@@ -58,17 +58,30 @@ def _model_config(node: DictConfig) -> ModelConfig:
             value = entry.get(key)
             if value is None or not np.isfinite(float(value)):
                 raise ConfigError(f"model.params.{p}.{key} must be a finite number; got {value!r}")
+        if not isinstance(entry.get("free", True), bool):
+            raise ConfigError(f"model.params.{p}.free must be true or false; got {entry.get('free')!r}")
+        scale = entry.get("scale", "linear")
+        if scale not in SCALES:
+            raise ConfigError(f"model.params.{p}.scale must be one of {', '.join(SCALES)}; got {scale!r}")
         rows.append(
-            (float(entry.reference), float(entry.lower), float(entry.upper), bool(entry.get("free", True)))
+            (
+                float(entry.reference),
+                float(entry.lower),
+                float(entry.upper),
+                bool(entry.get("free", True)),
+                str(scale),
+            )
         )
-    ref, lo, hi, free = (tuple(col) for col in zip(*rows, strict=True))
+    ref, lo, hi, free, scales = (tuple(col) for col in zip(*rows, strict=True))
     try:
-        check_bounds(np.array(lo), np.array(hi), [f"model.params.{p}" for p in model.param_names])
+        SearchBox.from_scales(
+            np.array(lo), np.array(hi), scales, [f"model.params.{p}" for p in model.param_names]
+        )
     except ValueError as err:
         raise ConfigError(str(err)) from None
     if not any(free):
         raise ConfigError(f"model {name!r}: every parameter is fixed (free: false); nothing to identify")
-    return ModelConfig(name, model.param_names, ref, lo, hi, free)
+    return ModelConfig(name, model.param_names, ref, lo, hi, free, scales)
 
 
 def _de_config(node: Any) -> DEConfig:

@@ -31,13 +31,12 @@ The random draws of ``rand1bin`` and ``best1bin`` are fixed: stored results are 
 their generator, and ``tests/test_jde.py`` guards the histories bit for bit.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.objective import check_bounds
-from pipeline.objective import penalty as box_penalty
+from pipeline.search import SearchBox
 
 STRATEGIES = ("rand1bin", "best1bin", "jde")
 #: fewest members each strategy needs: the target plus the distinct members of its mutant
@@ -136,6 +135,7 @@ def differential_evolution(
     init: np.ndarray | None = None,
     penalty: bool = True,
     strategy: str = "rand1bin",
+    scale: Sequence[str] | None = None,
     callback: Callable[[int, float], None] | None = None,
 ) -> DEResult:
     """Minimise ``cost`` over the box ``[lower, upper]`` by differential evolution.
@@ -151,23 +151,29 @@ def differential_evolution(
         population); ``pop_size`` must match it.
     penalty : add the eq. 10 penalty to members outside the box.
     strategy : ``"rand1bin"`` (the paper's), ``"best1bin"`` or ``"jde"`` (self-adaptive F and CR).
+    scale : per parameter ``"linear"`` or ``"log"`` (:mod:`pipeline.search`): a log parameter is
+        searched as ln|p|, uniform in it at the start, mutated and crossed over in it, and penalised
+        in it; ``None``: every parameter linear. ``cost``, ``init`` and the result are in natural units.
     callback : called as ``callback(generation, best_cost)`` after every generation.
 
     Returns
     -------
     DEResult
     """
-    lower, upper = check_bounds(lower, upper)
+    box = SearchBox.from_scales(lower, upper, scale)
     check_settings(pop_size, generations, F, CR, strategy)
     rng = np.random.default_rng(rng)
+    lower, upper = box.q_lower, box.q_upper  # from here on, search coordinates
     n_dim = lower.size
 
-    def evaluate(pop: np.ndarray) -> np.ndarray:
-        c = np.asarray(cost(pop), dtype=float).reshape(-1)
+    def evaluate(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The members in natural units and their costs, penalised in search coordinates."""
+        natural = box.to_natural(pop)
+        c = np.asarray(cost(natural), dtype=float).reshape(-1)
         if c.shape != (pop.shape[0],):
             raise ValueError(f"cost returned shape {c.shape} for a population of {pop.shape[0]}")
         c = np.where(np.isnan(c), np.inf, c)
-        return c + box_penalty(pop, lower, upper) if penalty else c
+        return natural, (c + box.penalty(pop) if penalty else c)
 
     if init is None:
         pop = lower + rng.random((pop_size, n_dim)) * (upper - lower)
@@ -177,11 +183,12 @@ def differential_evolution(
             raise ValueError(f"init must have shape (pop_size, D) = ({pop_size}, {n_dim}); got {pop.shape}")
         if not np.all(np.isfinite(pop)):
             raise ValueError("init contains NaN or inf")
-    costs = evaluate(pop)
+        pop = box.to_search(pop, "init")
+    natural, costs = evaluate(pop)
 
     hist_pop = np.empty((generations + 1, pop_size, n_dim))
     hist_costs = np.empty((generations + 1, pop_size))
-    hist_pop[0], hist_costs[0] = pop, costs
+    hist_pop[0], hist_costs[0] = natural, costs
     adaptive = strategy == "jde"
     if adaptive:
         member_f, member_cr = np.full(pop_size, float(F)), np.full(pop_size, float(CR))
@@ -206,13 +213,14 @@ def differential_evolution(
         cross = rng.random((pop_size, n_dim)) < cr
         cross[rows, rng.integers(0, n_dim, pop_size)] = True
         trial = np.where(cross, mutant, pop)
-        trial_costs = evaluate(trial)
+        trial_natural, trial_costs = evaluate(trial)
         # "not worse" keeps DE drifting along plateaus, but an infinite trial never replaces an
         # infinite target: diverged members would otherwise random-walk to absurd values
         better = (trial_costs < costs) | ((trial_costs == costs) & np.isfinite(costs))
         pop = np.where(better[:, None], trial, pop)
+        natural = np.where(better[:, None], trial_natural, natural)
         costs = np.where(better, trial_costs, costs)
-        hist_pop[g], hist_costs[g] = pop, costs
+        hist_pop[g], hist_costs[g] = natural, costs
         if adaptive:
             # a member's new F and CR live on only if they produced the trial that replaced it
             member_f = np.where(better, trial_f, member_f)
@@ -231,4 +239,4 @@ def differential_evolution(
         CR=hist_cr if adaptive else None,
     )
     i = int(np.argmin(costs))
-    return DEResult(pop[i].copy(), float(costs[i]), pop, costs, history, pop_size * (generations + 1))
+    return DEResult(natural[i].copy(), float(costs[i]), natural, costs, history, pop_size * (generations + 1))

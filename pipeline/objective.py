@@ -11,7 +11,7 @@ Penalty, with the paper's typo in the upper branch fixed (its ``(P_max - P)^2 / 
     \\end{cases}
 
 summed over the parameters. A bound of exactly zero cannot scale the excursion; the width of the
-range scales it instead.
+range scales it instead, as it does for the log coordinates of :mod:`pipeline.search`.
 """
 
 from collections.abc import Callable, Sequence
@@ -41,14 +41,23 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray, names: Sequence[str] | No
     return lower, upper
 
 
-def penalty(params: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Eq. 10 penalty of every member of ``params (..., D)``; zero inside the box."""
+def penalty(
+    params: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, by_width: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. 10 penalty of every member of ``params (..., D)``; zero inside the box.
+
+    ``by_width`` (a boolean mask over the parameters) scales those parameters' excursions by the
+    width of their range instead of by the bound: DE's log coordinates (:mod:`pipeline.search`).
+    """
     p = np.asarray(params, dtype=float)
     if np.all((p >= lower) & (p <= upper)):  # the usual case once DE has settled: nothing to add
         return np.zeros(p.shape[:-1])
     width = upper - lower
     lo_scale = np.where(lower != 0, np.abs(lower), width)
     hi_scale = np.where(upper != 0, np.abs(upper), width)
+    if by_width is not None:
+        lo_scale = np.where(by_width, width, lo_scale)
+        hi_scale = np.where(by_width, width, hi_scale)
     below = np.where(p < lower, ((lower - p) / lo_scale) ** 2, 0.0)
     above = np.where(p > upper, ((upper - p) / hi_scale) ** 2, 0.0)
     return PENALTY_WEIGHT * np.sum(below + above, axis=-1)

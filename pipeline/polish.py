@@ -17,7 +17,8 @@ The Jacobian is by forward differences, :math:`J_{:,j} = (r(P + h_j e_j) - r(P))
 :math:`h_j = \\sqrt{\\epsilon}\\max(1, |P_j|)` (stepping inward at an upper bound), and the D
 perturbed vectors are simulated as ONE population call of the model's ``simulate``: the
 population kernels run many members for little more than the price of one, and :math:`r(P)` is
-reused from the residual call at the same point.
+reused from the residual call at the same point. With log-scaled parameters the refinement works,
+like DE, in the search coordinates of :mod:`pipeline.search` (:math:`\\ln|p|`), the Jacobian too.
 
 :func:`residual_function` builds :math:`r` for any model and set of experiments; the diagnosis
 reuses it (and :func:`polish`) for its converged fits.
@@ -30,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.models.base import Model
-from pipeline.objective import check_bounds, full_vectors
+from pipeline.objective import full_vectors
+from pipeline.search import SearchBox
 
 #: forward-difference step relative to max(1, |P_j|): sqrt of the double precision epsilon
 FD_STEP = float(np.sqrt(np.finfo(float).eps))
@@ -120,6 +122,7 @@ def polish(
     lower: np.ndarray,
     upper: np.ndarray,
     *,
+    scale: Sequence[str] | None = None,
     cost: Callable[[np.ndarray], np.ndarray] | None = None,
     max_nfev: int = 200,
 ) -> PolishResult:
@@ -130,6 +133,8 @@ def polish(
     residuals : ``residuals(pop (S, D)) -> (S, M)``, e.g. from :func:`residual_function`.
     x0 : (D,) the start (DE's best); clipped into the box.
     lower, upper : (D,) the box, as bounds.
+    scale : per parameter ``"linear"`` or ``"log"``: the refinement works in DE's search coordinates
+        (:mod:`pipeline.search`), so a log parameter is refined in ln|p|; ``x`` is in natural units.
     cost : the objective the result's ``cost`` is measured with (DE's cost, so that the two compare
         exactly); by default ``||r(x)||^2``.
     max_nfev : most residual evaluations (``least_squares``'s budget; Jacobians not counted).
@@ -139,17 +144,19 @@ def polish(
     PolishResult
     """
     start = time.perf_counter()
-    lower, upper = check_bounds(lower, upper)
+    box = SearchBox.from_scales(lower, upper, scale)
     if int(max_nfev) != max_nfev or max_nfev < 1:
         raise ValueError(f"max_nfev must be a positive integer; got {max_nfev}")
-    x0 = np.clip(np.asarray(x0, dtype=float), lower, upper)
+    x_start = np.clip(np.asarray(x0, dtype=float), box.lower, box.upper)
+    lower, upper = box.q_lower, box.q_upper  # from here on, search coordinates
+    x0 = np.clip(box.to_search(x_start), lower, upper)
     n_evals = 0
     last: dict[str, np.ndarray] = {}
 
     def evaluate(pop: np.ndarray) -> np.ndarray:
         nonlocal n_evals
         n_evals += pop.shape[0]
-        return residuals(pop)
+        return residuals(box.to_natural(pop))
 
     def fun(x: np.ndarray) -> np.ndarray:
         if "x" in last and np.array_equal(x, last["x"]):
@@ -174,16 +181,22 @@ def polish(
 
     if not np.all(np.isfinite(fun(x0))):
         return PolishResult(
-            x0, np.inf, n_evals, time.perf_counter() - start, STATUS_NOT_FINITE, "the start is not finite"
+            x_start,
+            np.inf,
+            n_evals,
+            time.perf_counter() - start,
+            STATUS_NOT_FINITE,
+            "the start is not finite",
         )
     from scipy.optimize import least_squares
 
     sol = least_squares(
         fun, x0, jac=jac, bounds=(lower, upper), method="trf", x_scale="jac", max_nfev=int(max_nfev)
     )
-    x = np.clip(sol.x, lower, upper)
+    q = np.clip(sol.x, lower, upper)
+    x = np.clip(box.to_natural(q), box.lower, box.upper)  # exp(ln b) may miss a bound b by an ulp
     if cost is None:
-        final = float(np.sum(fun(x) ** 2))
+        final = float(np.sum(fun(box.to_search(x)) ** 2))
     else:
         n_evals += 1
         final = float(np.asarray(cost(x[None]), dtype=float).reshape(-1)[0])

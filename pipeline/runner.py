@@ -61,6 +61,8 @@ class RunSpec:
     init_from: str = ""
     #: name of the DE setting in a study that compares settings, else ""
     de_setting: str = ""
+    #: per parameter "linear" or "log" (DE's search coordinates, pipeline/search.py); empty: all linear
+    scale: tuple[str, ...] = ()
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -123,6 +125,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
     free = np.array(spec.free)
     full_true = np.array(spec.true_params)
     lower, upper = np.array(spec.lower), np.array(spec.upper)
+    scale = np.array(spec.scale or ("linear",) * free.size)
     if spec.records is None:
         u, ref, clean = simulated_record(spec)
         fit_inputs, fit_refs = [u], [ref]
@@ -151,6 +154,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
         penalty=spec.de.penalty,
         rng=de_rng(spec),
         init=None if spec.init is None else np.asarray(spec.init)[:, free],
+        scale=tuple(scale[free]),
     )
 
     full = lambda x: full_vectors(x, full_true, free)  # noqa: E731 - free vectors to full ones
@@ -169,7 +173,13 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             free=free,
         )
         pol = polish(
-            residuals, res.best, lower[free], upper[free], cost=cost, max_nfev=spec.de.polish_max_nfev
+            residuals,
+            res.best,
+            lower[free],
+            upper[free],
+            scale=tuple(scale[free]),
+            cost=cost,
+            max_nfev=spec.de.polish_max_nfev,
         )
         refined = {
             "polish_cost": pol.cost,
@@ -236,6 +246,7 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             "lower": (("run", "param"), one(lower)),
             "upper": (("run", "param"), one(upper)),
             "true_params": (("run", "param"), one(stored_truth)),
+            "log_search": (("run", "param"), one((scale == "log").astype(float))),
             **{k: (POLISH_VARIABLES[k], one(v)) for k, v in refined.items()},
             **records,
         },

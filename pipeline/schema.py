@@ -20,6 +20,8 @@ VARIABLES: dict[str, tuple[str, ...]] = {
     "lower": ("run", "param"),
     "upper": ("run", "param"),
     "true_params": ("run", "param"),
+    # 1 where DE and the refinement searched the parameter as ln|p| (scale: log), 0 where linearly
+    "log_search": ("run", "param"),
 }
 
 #: the local refinement of DE's best (``de.polish``, :mod:`pipeline.polish`), NaN where it did not

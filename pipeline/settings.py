@@ -16,7 +16,9 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``."""
+    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``;
+    ``scale[i]`` is ``"linear"`` or ``"log"`` (DE searches ln|p|, :mod:`pipeline.search`); empty: all
+    linear."""
 
     name: str
     param_names: tuple[str, ...]
@@ -24,6 +26,7 @@ class ModelConfig:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     free: tuple[bool, ...]
+    scale: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
