@@ -14,7 +14,10 @@ Sections (``--only NAME ...``; add one by writing ``def section_x(ctx) -> None``
 - ``kernels``: scalar kernel, population kernel (fused cost and trajectories), a numpy-vectorised
   RK4, scipy ``odeint`` and ``solve_ivp``, against the bound from the flop count.
 - ``compile``: numba compilation time of the kernels in a fresh process with an empty cache.
-- ``de``: one full DE run (30 x 200 at N = 2500) ours against scipy's, same population kernel.
+- ``de``: one full DE run (30 x 200 at N = 2500) against its cost-kernel time (the populations it
+  evaluates replayed through the kernel alone), and against scipy's DE on the same kernel.
+- ``inflight``: ns per member-step against the members in one kernel call (30 to 240): whether
+  several runs' populations in one call (runs in lockstep) would pay.
 - ``memory``: peak resident memory of this process and of its children.
 """
 
@@ -454,7 +457,31 @@ def section_compile(ctx: Context) -> None:
 # -- DE ----------------------------------------------------------------------------------------
 
 
+def _padded_kernel_cost(u: np.ndarray, ref: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The fused population kernel with nothing around it but the padding and eq. 8's scaling: the
+    floor any cost wrapper can reach."""
+    norm = u.size * float(np.var(ref))
+    bufs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def cost(pop: np.ndarray) -> np.ndarray:
+        n = pop.shape[0]
+        if n not in bufs:
+            width = n + (-n % _kernels.LANES)
+            bufs[n] = (np.empty((5, width)), np.empty(width))
+        pt, sse = bufs[n]
+        pt[:, :n] = pop.T
+        pt[:, n:] = pop[-1:].T
+        _kernels.boucwen_sse_population(pt, u, ref, DT, 1, sse)
+        out = 100.0 * sse[:n] / norm  # as pipeline.models.base.mse_from_sse rounds it
+        out[~np.isfinite(out)] = np.inf
+        return out
+
+    return cost
+
+
 def section_de(ctx: Context) -> None:
+    """One DE run against its cost-kernel time, measured side by side on the very populations the
+    run evaluates (recorded once, then replayed through the kernel alone), and against scipy."""
     from scipy.optimize import differential_evolution as scipy_de
 
     pop_size = 30
@@ -466,24 +493,44 @@ def section_de(ctx: Context) -> None:
     init = LOWER + ctx.rng.random((pop_size, 5)) * (UPPER - LOWER)
     results: dict[str, list] = {"ours": [], "scipy": []}
     evals = {"ours": 0, "scipy": 0}
+    kernel_cost = _padded_kernel_cost(u, ref)
+
+    def de_run(cost: Callable[[np.ndarray], np.ndarray]):
+        return differential_evolution(
+            cost,
+            LOWER,
+            UPPER,
+            pop_size=pop_size,
+            generations=generations,
+            rng=np.random.default_rng(1),
+            init=init,
+        )
+
+    # the populations the run evaluates, padded once for the kernel replay
+    seen: list[np.ndarray] = []
+    de_run(lambda pop: (seen.append(pop.copy()), boucwen.cost(pop, u, ref, DT))[1])
+    same = de_run(kernel_cost)
+    assert np.array_equal(same.history.costs, de_run(lambda p: boucwen.cost(p, u, ref, DT)).history.costs)
+    width = pop_size + (-pop_size % _kernels.LANES)
+    padded = [
+        np.ascontiguousarray(np.concatenate([p, np.repeat(p[-1:], width - pop_size, 0)]).T) for p in seen
+    ]
+    sse = np.empty(width)
+
+    def replay_kernel():
+        for pt in padded:
+            _kernels.boucwen_sse_population(pt, u, ref, DT, 1, sse)
+
+    def replay_wrapper():
+        for pop in seen:
+            boucwen.cost(pop, u, ref, DT)
 
     def counted(key: str, pop: np.ndarray) -> np.ndarray:
         evals[key] += pop.shape[0]
         return boucwen.cost(pop, u, ref, DT)
 
     def ours():
-        res = differential_evolution(
-            lambda pop: counted("ours", pop),
-            LOWER,
-            UPPER,
-            pop_size=pop_size,
-            generations=generations,
-            F=0.5,
-            CR=0.9,
-            rng=np.random.default_rng(1),
-            init=init,
-        )
-        results["ours"].append(res.best_cost)
+        results["ours"].append(de_run(lambda pop: counted("ours", pop)).best_cost)
 
     def theirs():
         # scipy hands a vectorised cost the population as (D, S)
@@ -504,25 +551,58 @@ def section_de(ctx: Context) -> None:
         results["scipy"].append(res.fun)
 
     work = pop_size * (generations + 1) * (n - 1)
-    a = Case("ours: pipeline.de.differential_evolution", ours, work)
+    a = Case("ours: pipeline.de.differential_evolution (boucwen.cost)", ours, work)
+    a_floor = Case("ours, with the bare padded kernel as its cost", lambda: de_run(kernel_cost), work)
     b = Case("scipy.optimize.differential_evolution (vectorized)", theirs, work)
-    kernel = Case(
-        "the cost calls alone (boucwen.cost, population 30)",
-        lambda: boucwen.cost(init, u, ref, DT),
-        pop_size * (n - 1),
-    )
-    round_robin([a, b, kernel], max(3, ctx.repeats // 2), 0.0)
+    kernel = Case("the run's cost-kernel calls alone (replayed populations)", replay_kernel, work)
+    wrapper = Case("the run's boucwen.cost calls alone (replayed populations)", replay_wrapper, work)
+    loop = Case("ours, with a free cost (the DE loop alone)", lambda: de_run(lambda p: p[:, 0]), work)
+    round_robin([a, a_floor, kernel, wrapper, b, loop], max(3, ctx.repeats // 2), 0.0)
     print(
         f"  population {pop_size}, {generations} generations, N = {n}, F 0.5, CR 0.9, same initial population"
     )
+    ms = lambda case: f"{float(np.median(case.times)) * 1e3:.1f} ms"  # noqa: E731
     for case, key in ((a, "ours"), (b, "scipy")):
-        wall = float(np.median(case.times))
         n_evals = evals[key] // len(results[key])
-        line(case.name, f"{wall * 1e3:.0f} ms", f"{case.ns:.3g} ns/member-step; {n_evals} members evaluated")
+        line(case.name, ms(case), f"{case.ns:.3g} ns/member-step; {n_evals} members evaluated")
         line("  best MSE found", f"{results[key][-1]:.2e} %")
-    line(kernel.name, f"{kernel.ns:.3g} ns", "per member-step")
+    for case in (a_floor, kernel, wrapper, loop):
+        line(case.name, ms(case), f"{case.ns:.3g} ns/member-step")
+    print("  ratios, side by side (median of per-round ratios):")
+    line("one DE run / its cost-kernel time", f"{ratio(a, kernel):.2f} x", "(target <= 1.2 x)")
+    line("  of which the cost wrapper (boucwen.cost / kernel)", f"{ratio(wrapper, kernel):.2f} x")
+    line("  DE run with the bare kernel as cost / kernel", f"{ratio(a_floor, kernel):.2f} x")
+    line("  the DE loop alone / kernel", f"{ratio(loop, kernel):.3f} x")
     line("speed-up ours over scipy (whole run)", f"{ratio(b, a):.2f} x")
-    line("share of our run spent in the cost kernel", f"{100 * kernel.ns / a.ns:.0f} %")
+
+
+# -- members in flight ----------------------------------------------------------------------
+
+
+def section_inflight(ctx: Context) -> None:
+    """ns per member-step of the fused population kernel against the members in one call: whether
+    running K runs' populations in lockstep (one kernel call for K x 30 members) would hide more FMA
+    latency than one run's 30 members padded to 32 already do."""
+    u, ref, steps = ctx.u, ctx.ref, ctx.n_samples - 1
+    cases = []
+    for size in (8, 16, 30, 60, 120, 240):
+        pop = ctx.population(size)
+        width = size + (-size % _kernels.LANES)
+        pt = np.ascontiguousarray(np.concatenate([pop, np.repeat(pop[-1:], width - size, 0)]).T)
+        sse = np.empty(width)
+        fn = lambda pt=pt, sse=sse: _kernels.boucwen_sse_population(pt, u, ref, DT, 1, sse)  # noqa: E731
+        cases.append(Case(f"{size} members (padded to {width}) in one kernel call", fn, size * steps))
+    round_robin(cases, ctx.repeats, ctx.min_time)
+    one_run = cases[2]
+    print(f"  N = {ctx.n_samples}; the fused cost kernel called directly; ns per member-step")
+    for case in cases:
+        line(
+            case.name,
+            f"{case.ns:.3g} ns",
+            f"{spread(case)}; one run's 30 / this: {ratio(one_run, case):.2f} x",
+        )
+    best = max(ratio(one_run, c) for c in cases[3:])
+    line("most K runs in lockstep could gain over one run of 30 per call", f"{best:.2f} x")
 
 
 # -- memory ------------------------------------------------------------------------------------
@@ -589,6 +669,7 @@ SECTIONS: dict[str, Callable[[Context], None]] = {
     "kernels": section_kernels,
     "compile": section_compile,
     "de": section_de,
+    "inflight": section_inflight,
     "sweep": section_sweep,
     "memory": section_memory,
 }

@@ -27,8 +27,16 @@ values, which survive only if the trial is selected, so settings that produce go
 with them. The ``F`` and ``CR`` arguments are every member's starting values (Brest et al. start
 from 0.5 and 0.9, the default DE's values).
 
-The random draws of ``rand1bin`` and ``best1bin`` are fixed: stored results are reproduced from
-their generator, and ``tests/test_jde.py`` guards the histories bit for bit.
+The random draws of every strategy are fixed: stored results are reproduced from their generator,
+and ``tests/test_jde.py`` guards the histories bit for bit.
+
+Implementation. The cost kernel is the run's work; everything else is overhead to keep small. No DE
+draw depends on the population, so all of a run's random numbers are drawn in one compiled call
+(:func:`_draw`, in the order the original numpy loop drew them, so runs replay bit for bit and the
+caller's generator ends in the same state); then each generation is one call of the (Python) cost
+and one compiled call (:func:`_advance`) that scores the trials (NaN to +inf, the eq. 10 penalty
+summed as numpy sums it), selects, records the history and builds the next trials. The numpy loop
+this replaced is kept as the test reference (``tests/reference_de.py``).
 """
 
 from collections.abc import Callable, Sequence
@@ -36,6 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.models._kernels import njit  # numba's target machine is settled there first
+from pipeline.objective import PENALTY_WEIGHT, penalty_scales
 from pipeline.search import SearchBox
 
 STRATEGIES = ("rand1bin", "best1bin", "jde")
@@ -107,19 +117,151 @@ def check_settings(pop_size: int, generations: int, F: float, CR: float, strateg
         raise ValueError(f"de.CR must lie in [0, 1]; got {CR}")
 
 
-def _distinct_others(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
-    """(n, k) indices: row i holds k distinct members, none equal to i, in uniformly random order."""
-    keys = rng.random((n, n))
-    np.fill_diagonal(keys, 2.0)
-    return np.argsort(keys, axis=1)[:, :k]
+#: strategy codes of the compiled generation step
+_CODES = {"rand1bin": 0, "best1bin": 1, "jde": 2}
+#: column of the forced crossover gene in the integer draws (after the three distinct others)
+_FORCED = 3
 
 
-def _jde_controls(rng: np.random.Generator, f: np.ndarray, cr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """jDE's per-member regeneration of F and CR (Brest et al. 2006), from four uniform draws each."""
-    r = rng.random((f.size, 4))
-    f_new = np.where(r[:, 1] < JDE_TAU1, JDE_F_L + r[:, 0] * JDE_F_U, f)
-    cr_new = np.where(r[:, 3] < JDE_TAU2, r[:, 2], cr)
-    return f_new, cr_new
+@njit(cache=True)
+def _draw(rng, generations, n, d, adaptive):
+    """Every random number of a run, drawn in the order the numpy engine drew them generation by
+    generation, so a run replays the same stream and leaves ``rng`` in the same state: jDE's four
+    control draws per member, the n x n keys of the distinct others, the crossover uniforms, the
+    forced genes. Handing a Generator to numba costs ~10 us a call, so this is one call per run.
+
+    Returns ``picks (G, n, 4)``: each member's three distinct others, ordered as ``argsort`` of its
+    row of keys with its own key set above them all orders them (ascending key), then its forced
+    gene; and ``uniforms (G, n, d + 4)``: the crossover uniforms, then jDE's control draws."""
+    picks = np.full((generations, n, 4), -1, dtype=np.int64)
+    uniforms = np.zeros((generations, n, d + 4))
+    for g in range(generations):
+        if adaptive:
+            uniforms[g, :, d:] = rng.random((n, 4))
+        keys = rng.random((n, n))
+        for i in range(n):
+            # one pass keeping the three smallest keys; ties keep the lower index first
+            k0 = k1 = k2 = np.inf
+            j0 = j1 = j2 = -1
+            for j in range(n):
+                v = keys[i, j]
+                if j == i or not v < k2:
+                    continue
+                if v < k1:
+                    k2, j2 = k1, j1
+                    if v < k0:
+                        k1, j1, k0, j0 = k0, j0, v, j
+                    else:
+                        k1, j1 = v, j
+                else:
+                    k2, j2 = v, j
+            picks[g, i, 0], picks[g, i, 1], picks[g, i, 2] = j0, j1, j2
+        uniforms[g, :, :d] = rng.random((n, d))
+        picks[g, :, _FORCED] = rng.integers(0, d, n)
+    return picks, uniforms
+
+
+@njit(cache=True)
+def _pairwise_sum(a, n):
+    """numpy's summation of ``a[:n]`` (its pairwise sum with eight accumulators; ``np.sum`` of a
+    row adds this to 0), so that penalties match :func:`pipeline.objective.penalty` bit for bit."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+        i = 8
+        while i < n - n % 8:
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(a[:half], half) + _pairwise_sum(a[half:], n - half)
+
+
+@njit(cache=True)
+def _score(c, pop, bounds, with_penalty, weight):
+    """In place: NaN costs to +inf, then the eq. 10 penalty of ``pop``'s members outside the box,
+    term by term as :func:`pipeline.objective.penalty` computes it. ``bounds`` rows: lower, upper,
+    and the scales of the excursions below and above (:func:`pipeline.objective.penalty_scales`)."""
+    n, d = pop.shape
+    terms = np.empty(d)
+    for i in range(n):
+        if np.isnan(c[i]):
+            c[i] = np.inf
+        if with_penalty:
+            for j in range(d):
+                p = pop[i, j]
+                below = ((bounds[0, j] - p) / bounds[2, j]) ** 2 if p < bounds[0, j] else 0.0
+                above = ((bounds[1, j] - p) / bounds[3, j]) ** 2 if p > bounds[1, j] else 0.0
+                terms[j] = below + above
+            c[i] = c[i] + weight * (0.0 + _pairwise_sum(terms, d))
+
+
+@njit(cache=True)
+def _trial(g, code, F, CR, picks, uniforms, pop, costs, controls, trial):
+    """In place: generation ``g``'s trials by mutation and binomial crossover. ``controls`` rows:
+    every member's F and CR, and (jDE, written here) the F and CR its trial is built with."""
+    n, d = pop.shape
+    best = np.argmin(costs) if code == 1 else 0
+    for i in range(n):
+        f, cr = F, CR
+        if code == 2:
+            r = uniforms[g, i, d:]
+            controls[2, i] = JDE_F_L + r[0] * JDE_F_U if r[1] < JDE_TAU1 else controls[0, i]
+            controls[3, i] = r[2] if r[3] < JDE_TAU2 else controls[1, i]
+            f, cr = controls[2, i], controls[3, i]
+        o = picks[g, i]
+        for j in range(d):
+            if uniforms[g, i, j] < cr or j == o[_FORCED]:
+                if code == 1:
+                    trial[i, j] = pop[best, j] + f * (pop[o[0], j] - pop[o[1], j])
+                else:
+                    trial[i, j] = pop[o[0], j] + f * (pop[o[1], j] - pop[o[2], j])
+            else:
+                trial[i, j] = pop[i, j]
+
+
+@njit(cache=True)
+def _advance(
+    g, code, F, CR, picks, uniforms, bounds, with_penalty, weight, pop, natural, costs, controls,
+    trial, trial_natural, trial_costs, hist_pop, hist_costs, hist_controls, next_trial,
+):  # fmt: skip
+    """In place, generation ``g`` after its trials' cost call: score the trials, select, record the
+    history, and build generation ``g + 1``'s trials into ``next_trial``. Greedy selection: "not
+    worse" keeps DE drifting along plateaus, but an infinite trial never replaces an infinite target
+    (diverged members would otherwise random-walk to absurd values). A member's new F and CR (jDE)
+    live on only if they produced its replacement."""
+    n, d = pop.shape
+    _score(trial_costs, trial, bounds, with_penalty, weight)
+    for i in range(n):
+        t, c = trial_costs[i], costs[i]
+        if t < c or (t == c and np.isfinite(c)):
+            costs[i] = t
+            for j in range(d):
+                pop[i, j] = trial[i, j]
+                natural[i, j] = trial_natural[i, j]
+            controls[0, i], controls[1, i] = controls[2, i], controls[3, i]
+    hist_pop[g] = natural
+    hist_costs[g] = costs
+    if code == 2:
+        hist_controls[g] = controls[:2]
+    if g < picks.shape[0]:
+        _trial(g, code, F, CR, picks, uniforms, pop, costs, controls, next_trial)
 
 
 def differential_evolution(
@@ -166,14 +308,16 @@ def differential_evolution(
     lower, upper = box.q_lower, box.q_upper  # from here on, search coordinates
     n_dim = lower.size
 
-    def evaluate(pop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The members in natural units and their costs, penalised in search coordinates."""
-        natural = box.to_natural(pop)
-        c = np.asarray(cost(natural), dtype=float).reshape(-1)
-        if c.shape != (pop.shape[0],):
-            raise ValueError(f"cost returned shape {c.shape} for a population of {pop.shape[0]}")
-        c = np.where(np.isnan(c), np.inf, c)
-        return natural, (c + box.penalty(pop) if penalty else c)
+    bounds = np.vstack([lower, upper, *penalty_scales(lower, upper, box.by_width)])
+    adaptive = strategy == "jde"
+
+    def raw_costs(natural: np.ndarray) -> np.ndarray:
+        """The cost of members in natural units, as a fresh float array; NaN and the penalty are
+        the compiled step's (:func:`_score`)."""
+        c = np.array(cost(natural), dtype=float).reshape(-1)
+        if c.shape != (pop_size,):
+            raise ValueError(f"cost returned shape {c.shape} for a population of {pop_size}")
+        return c
 
     if init is None:
         pop = lower + rng.random((pop_size, n_dim)) * (upper - lower)
@@ -184,48 +328,34 @@ def differential_evolution(
         if not np.all(np.isfinite(pop)):
             raise ValueError("init contains NaN or inf")
         pop = box.to_search(pop, "init")
-    natural, costs = evaluate(pop)
+    pop = np.ascontiguousarray(pop)
+    picks, uniforms = _draw(rng, generations, pop_size, n_dim, adaptive)  # after the initial draws
+    natural = np.array(box.to_natural(pop))  # selection writes into it: never an alias of pop
+    costs = raw_costs(natural)
+    _score(costs, pop, bounds, bool(penalty), PENALTY_WEIGHT)
 
     hist_pop = np.empty((generations + 1, pop_size, n_dim))
     hist_costs = np.empty((generations + 1, pop_size))
     hist_pop[0], hist_costs[0] = natural, costs
-    adaptive = strategy == "jde"
+    # rows: every member's F and CR, and those of its trial (jDE adapts them; the others keep them)
+    controls = np.repeat([[float(F)], [float(CR)]] * 2, pop_size, axis=1)
+    hist_controls = np.empty((generations + 1 if adaptive else 0, 2, pop_size))
     if adaptive:
-        member_f, member_cr = np.full(pop_size, float(F)), np.full(pop_size, float(CR))
-        hist_f, hist_cr = np.empty((generations + 1, pop_size)), np.empty((generations + 1, pop_size))
-        hist_f[0], hist_cr[0] = member_f, member_cr
-    rows = np.arange(pop_size)
+        hist_controls[0] = controls[:2]
+    code, F, CR = _CODES[strategy], float(F), float(CR)
+    trial = np.empty_like(pop)
+    if generations:
+        _trial(0, code, F, CR, picks, uniforms, pop, costs, controls, trial)
     for g in range(1, generations + 1):
-        # the draw order of rand1bin and best1bin must not change: stored runs replay it
-        if strategy == "rand1bin":
-            r = _distinct_others(rng, pop_size, 3)
-            mutant = pop[r[:, 0]] + F * (pop[r[:, 1]] - pop[r[:, 2]])
-            cr = CR
-        elif strategy == "best1bin":
-            r = _distinct_others(rng, pop_size, 2)
-            mutant = pop[np.argmin(costs)] + F * (pop[r[:, 0]] - pop[r[:, 1]])
-            cr = CR
-        else:
-            trial_f, trial_cr = _jde_controls(rng, member_f, member_cr)
-            r = _distinct_others(rng, pop_size, 3)
-            mutant = pop[r[:, 0]] + trial_f[:, None] * (pop[r[:, 1]] - pop[r[:, 2]])
-            cr = trial_cr[:, None]
-        cross = rng.random((pop_size, n_dim)) < cr
-        cross[rows, rng.integers(0, n_dim, pop_size)] = True
-        trial = np.where(cross, mutant, pop)
-        trial_natural, trial_costs = evaluate(trial)
-        # "not worse" keeps DE drifting along plateaus, but an infinite trial never replaces an
-        # infinite target: diverged members would otherwise random-walk to absurd values
-        better = (trial_costs < costs) | ((trial_costs == costs) & np.isfinite(costs))
-        pop = np.where(better[:, None], trial, pop)
-        natural = np.where(better[:, None], trial_natural, natural)
-        costs = np.where(better, trial_costs, costs)
-        hist_pop[g], hist_costs[g] = natural, costs
-        if adaptive:
-            # a member's new F and CR live on only if they produced the trial that replaced it
-            member_f = np.where(better, trial_f, member_f)
-            member_cr = np.where(better, trial_cr, member_cr)
-            hist_f[g], hist_cr[g] = member_f, member_cr
+        trial_natural = box.to_natural(trial)
+        trial_costs = raw_costs(trial_natural)
+        # a fresh buffer for the next trials: the cost may keep the array it was handed
+        next_trial = np.empty_like(pop) if g < generations else trial
+        _advance(
+            g, code, F, CR, picks, uniforms, bounds, bool(penalty), PENALTY_WEIGHT, pop, natural, costs,
+            controls, trial, trial_natural, trial_costs, hist_pop, hist_costs, hist_controls, next_trial,
+        )  # fmt: skip
+        trial = next_trial
         if callback is not None:
             callback(g, float(costs.min()))
 
@@ -235,8 +365,8 @@ def differential_evolution(
         best_params=hist_pop[np.arange(generations + 1), best_idx],
         population=hist_pop,
         costs=hist_costs,
-        F=hist_f if adaptive else None,
-        CR=hist_cr if adaptive else None,
+        F=np.ascontiguousarray(hist_controls[:, 0]) if adaptive else None,
+        CR=np.ascontiguousarray(hist_controls[:, 1]) if adaptive else None,
     )
     i = int(np.argmin(costs))
     return DEResult(natural[i].copy(), float(costs[i]), natural, costs, history, pop_size * (generations + 1))

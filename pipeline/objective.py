@@ -41,6 +41,20 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray, names: Sequence[str] | No
     return lower, upper
 
 
+def penalty_scales(
+    lower: np.ndarray, upper: np.ndarray, by_width: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """What eq. 10 divides a parameter's excursion below and above its box by: the bound, or the
+    width of the range where the bound is zero or where ``by_width`` (a boolean mask) says so."""
+    width = upper - lower
+    lo_scale = np.where(lower != 0, np.abs(lower), width)
+    hi_scale = np.where(upper != 0, np.abs(upper), width)
+    if by_width is not None:
+        lo_scale = np.where(by_width, width, lo_scale)
+        hi_scale = np.where(by_width, width, hi_scale)
+    return lo_scale, hi_scale
+
+
 def penalty(
     params: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, by_width: np.ndarray | None = None
 ) -> np.ndarray:
@@ -52,12 +66,7 @@ def penalty(
     p = np.asarray(params, dtype=float)
     if np.all((p >= lower) & (p <= upper)):  # the usual case once DE has settled: nothing to add
         return np.zeros(p.shape[:-1])
-    width = upper - lower
-    lo_scale = np.where(lower != 0, np.abs(lower), width)
-    hi_scale = np.where(upper != 0, np.abs(upper), width)
-    if by_width is not None:
-        lo_scale = np.where(by_width, width, lo_scale)
-        hi_scale = np.where(by_width, width, hi_scale)
+    lo_scale, hi_scale = penalty_scales(lower, upper, by_width)
     below = np.where(p < lower, ((lower - p) / lo_scale) ** 2, 0.0)
     above = np.where(p > upper, ((upper - p) / hi_scale) ** 2, 0.0)
     return PENALTY_WEIGHT * np.sum(below + above, axis=-1)

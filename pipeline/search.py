@@ -35,6 +35,8 @@ class SearchBox:
     sign: np.ndarray
     q_lower: np.ndarray
     q_upper: np.ndarray
+    #: True when every coordinate is the parameter itself (DE calls the transforms every generation)
+    linear: bool
 
     @classmethod
     def from_scales(
@@ -67,12 +69,7 @@ class SearchBox:
         with np.errstate(divide="ignore"):
             q_lower = np.where(log, np.log(mag[0]), lower)
             q_upper = np.where(log, np.log(mag[1]), upper)
-        return cls(lower, upper, log, sign, q_lower, q_upper)
-
-    @property
-    def linear(self) -> bool:
-        """True when every coordinate is the parameter itself."""
-        return not self.log.any()
+        return cls(lower, upper, log, sign, q_lower, q_upper, not log.any())
 
     def to_search(self, params: np.ndarray, what: str = "params") -> np.ndarray:
         """Search coordinates of ``params (..., D)``; a log parameter of the wrong sign or zero is
@@ -92,12 +89,16 @@ class SearchBox:
 
     def to_natural(self, q: np.ndarray) -> np.ndarray:
         """Parameters of search coordinates ``q (..., D)``."""
-        q = np.asarray(q, dtype=float)
         if self.linear:
             return q
         with np.errstate(over="ignore"):
             return np.where(self.log, self.sign * np.exp(q), q)
 
+    @property
+    def by_width(self) -> np.ndarray | None:
+        """The coordinates whose eq. 10 excursion the width of their range scales (the log ones)."""
+        return None if self.linear else self.log
+
     def penalty(self, q: np.ndarray) -> np.ndarray:
         """The eq. 10 penalty in search coordinates (module docstring)."""
-        return penalty(q, self.q_lower, self.q_upper, by_width=None if self.linear else self.log)
+        return penalty(q, self.q_lower, self.q_upper, by_width=self.by_width)
