@@ -574,6 +574,17 @@ def section_de(ctx: Context) -> None:
     line("  DE run with the bare kernel as cost / kernel", f"{ratio(a_floor, kernel):.2f} x")
     line("  the DE loop alone / kernel", f"{ratio(loop, kernel):.3f} x")
     line("speed-up ours over scipy (whole run)", f"{ratio(b, a):.2f} x")
+    # the local refinement (de.polish=true) of this run's best, on the same objective
+    from pipeline.polish import polish, residual_function
+
+    best = de_run(lambda p: boucwen.cost(p, u, ref, DT))
+    residuals = residual_function(boucwen.MODEL, [u], [ref], DT)
+    refined = polish(residuals, best.best, LOWER, UPPER, cost=lambda p: boucwen.cost(p, u, ref, DT))
+    line(
+        "then refined by least squares (de.polish=true)",
+        f"{refined.wall_time * 1e3:.1f} ms",
+        f"{refined.n_evals} members simulated; MSE {best.best_cost:.2e} -> {refined.cost:.2e} %",
+    )
 
 
 # -- members in flight ----------------------------------------------------------------------

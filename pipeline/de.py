@@ -135,17 +135,33 @@ def _draw(rng, generations, n, d, adaptive):
     gene; and ``uniforms (G, n, d + 4)``: the crossover uniforms, then jDE's control draws."""
     picks = np.full((generations, n, 4), -1, dtype=np.int64)
     uniforms = np.zeros((generations, n, d + 4))
+    # the three smallest keys of a row are almost always below `cut`: gather those candidates
+    # without branching, and scan every key only when fewer than three (or n - 1) fall below it
+    cut = min(1.0, 8.0 / (n - 1))
+    need = min(3, n - 1)
+    candidates = np.empty(n, dtype=np.int64)
     for g in range(generations):
         if adaptive:
             uniforms[g, :, d:] = rng.random((n, 4))
         keys = rng.random((n, n))
         for i in range(n):
-            # one pass keeping the three smallest keys; ties keep the lower index first
+            m = 0
+            for j in range(n):
+                candidates[m] = j
+                m += 1 if (keys[i, j] < cut) & (j != i) else 0
+            if m < need:
+                m = 0
+                for j in range(n):
+                    if j != i:
+                        candidates[m] = j
+                        m += 1
+            # the three smallest candidates in one pass; ties keep the lower index first
             k0 = k1 = k2 = np.inf
             j0 = j1 = j2 = -1
-            for j in range(n):
+            for c in range(m):
+                j = candidates[c]
                 v = keys[i, j]
-                if j == i or not v < k2:
+                if not v < k2:
                     continue
                 if v < k1:
                     k2, j2 = k1, j1
