@@ -39,7 +39,7 @@ from omegaconf.nodes import BooleanNode
 from pipeline.de import check_settings
 from pipeline.models import get_model, model_names
 from pipeline.models.base import HOLDS
-from pipeline.objective import check_bounds
+from pipeline.search import SearchBox
 from pipeline.settings import (
     CLUSTER_KINDS,
     DATA_KINDS,
@@ -384,8 +384,13 @@ def _model_config(tree: dict, key: str = "model") -> ModelConfig:
         raise ConfigError(f"{key}.params is missing {', '.join(missing)} for model {name!r}")
     rows = [build(ParamConfig, params[p], f"{key}.params.{p}") for p in model.param_names]
     columns = {f.name: tuple(getattr(r, f.name) for r in rows) for f in fields(ParamConfig)}
-    try:
-        check_bounds(columns["lower"], columns["upper"], [f"{key}.params.{p}" for p in model.param_names])
+    try:  # the box, and for a log-scaled parameter a box of one sign without zero
+        SearchBox.from_scales(
+            columns["lower"],
+            columns["upper"],
+            columns["scale"],
+            [f"{key}.params.{p}" for p in model.param_names],
+        )
     except ValueError as err:
         raise ConfigError(str(err)) from None
     if not any(columns["free"]):

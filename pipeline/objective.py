@@ -11,7 +11,7 @@ Penalty, with the paper's typo in the upper branch fixed (its ``(P_max - P)^2 / 
     \\end{cases}
 
 summed over the parameters. A bound of exactly zero cannot scale the excursion; the width of the
-range scales it instead.
+range scales it instead, as it does for the log coordinates of :mod:`pipeline.search`.
 """
 
 from collections.abc import Mapping, Sequence
@@ -41,17 +41,46 @@ def check_bounds(lower: np.ndarray, upper: np.ndarray, names: Sequence[str] | No
     return lower, upper
 
 
-def penalty(params: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Eq. 10 penalty of every member of ``params (..., D)``; zero inside the box."""
-    p = np.asarray(params, dtype=float)
-    if np.all((p >= lower) & (p <= upper)):  # the usual case once DE has settled: nothing to add
-        return np.zeros(p.shape[:-1])
+def penalty_scales(
+    lower: np.ndarray, upper: np.ndarray, by_width: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """What eq. 10 divides a parameter's excursion below and above its box by: the bound, or the
+    width of the range where the bound is zero or where ``by_width`` (a boolean mask) says so."""
     width = upper - lower
     lo_scale = np.where(lower != 0, np.abs(lower), width)
     hi_scale = np.where(upper != 0, np.abs(upper), width)
+    if by_width is not None:
+        lo_scale = np.where(by_width, width, lo_scale)
+        hi_scale = np.where(by_width, width, hi_scale)
+    return lo_scale, hi_scale
+
+
+def penalty(
+    params: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, by_width: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. 10 penalty of every member of ``params (..., D)``; zero inside the box.
+
+    ``by_width`` (a boolean mask over the parameters) scales those parameters' excursions by the
+    width of their range instead of by the bound: DE's log coordinates (:mod:`pipeline.search`).
+    """
+    p = np.asarray(params, dtype=float)
+    if np.all((p >= lower) & (p <= upper)):  # the usual case once DE has settled: nothing to add
+        return np.zeros(p.shape[:-1])
+    lo_scale, hi_scale = penalty_scales(lower, upper, by_width)
     below = np.where(p < lower, ((lower - p) / lo_scale) ** 2, 0.0)
     above = np.where(p > upper, ((upper - p) / hi_scale) ** 2, 0.0)
     return PENALTY_WEIGHT * np.sum(below + above, axis=-1)
+
+
+def full_vectors(pop: np.ndarray, full_params: np.ndarray | None, free: np.ndarray | None) -> np.ndarray:
+    """Members over all of a model's parameters: the ``free`` ones (a boolean mask) from ``pop
+    (..., D_free)``, the fixed ones from ``full_params``; ``pop`` itself when every one is free."""
+    if free is None or np.all(free):
+        return pop
+    base = np.asarray(full_params, dtype=float)
+    full = np.broadcast_to(base, (*np.shape(pop)[:-1], base.size)).copy()
+    full[..., np.asarray(free, dtype=bool)] = pop
+    return full
 
 
 class _Unprepared:
@@ -105,12 +134,7 @@ class SummedCost:
 
     def full(self, pop: np.ndarray) -> np.ndarray:
         """Full parameter vectors from the free ones (the fixed ones from ``full_params``)."""
-        pop = np.asarray(pop, dtype=float)
-        if self.free is None:
-            return pop
-        out = np.broadcast_to(self.base, (*pop.shape[:-1], self.base.size)).copy()
-        out[..., self.free] = pop
-        return out
+        return full_vectors(np.asarray(pop, dtype=float), self.base, self.free)
 
     def __call__(self, pop: np.ndarray) -> np.ndarray:
         full = self.full(pop)
@@ -119,11 +143,16 @@ class SummedCost:
             total = total + part.cost(full)
         return total
 
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        """The scaled residual vector of one free-parameter vector ``x (D_free,)``: every record's
-        scored residuals, concatenated; its sum of squares is ``cost(x)``."""
-        full = self.full(np.asarray(x, dtype=float))
-        return np.concatenate([np.ravel(part.residuals(full)) for part in self.parts])
+    def residuals(self, pop: np.ndarray) -> np.ndarray:
+        """The scaled residual vectors of ``pop (..., D_free)``: every record's scored residuals,
+        end to end, ``(..., M)``; the sum of squares of a row is its :meth:`__call__` cost (the vector a
+        least-squares refinement works on, :mod:`pipeline.polish`). A member whose simulation
+        diverges gets a row of ``+inf``."""
+        full = self.full(pop)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.concatenate([part.residuals(full) for part in self.parts], axis=-1)
+        out[~np.all(np.isfinite(out), axis=-1)] = np.inf
+        return out
 
 
 def summed_cost(

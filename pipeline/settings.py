@@ -46,13 +46,17 @@ class ParamConfig:
     lower: float
     upper: float
     free: bool = True
+    #: the coordinate DE searches: the parameter itself, or ln|p| (pipeline/search.py)
+    scale: str = checked("linear", one_of=("linear", "log"))
 
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``.
+    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``;
+    ``scale[i]`` is ``"linear"`` or ``"log"`` (DE searches ln|p|, :mod:`pipeline.search`).
 
-    ``reference`` to ``free`` are the columns of the :class:`ParamConfig` fields, one entry per parameter."""
+    ``reference`` to ``scale`` are the columns of the :class:`ParamConfig` fields, one entry per
+    parameter."""
 
     name: str
     param_names: tuple[str, ...]
@@ -60,6 +64,8 @@ class ModelConfig:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     free: tuple[bool, ...]
+    #: per parameter "linear" or "log"; empty: all linear
+    scale: tuple[str, ...] = ()
     #: the module that defines a family outside the package ("" for the package's own)
     module: str = ""
 
@@ -99,6 +105,10 @@ class DEConfig:
     CR: float = 0.9
     strategy: str = "rand1bin"
     penalty: bool = True
+    #: refine DE's best by bounded least squares on the same objective (pipeline/polish.py)
+    polish: bool = False
+    #: the refinement's budget of residual evaluations (Jacobians not counted)
+    polish_max_nfev: int = checked(200, ge=1)
 
 
 @dataclass(frozen=True)
