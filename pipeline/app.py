@@ -5,10 +5,11 @@ import logging
 import time
 from dataclasses import replace
 
+from pipeline.cluster import ClusterError
 from pipeline.config import AppConfig
 from pipeline.results import open_results
 from pipeline.store import StoreError
-from pipeline.sweep import run
+from pipeline.sweep import SweepInterrupted, run
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +49,13 @@ def run_app(app: AppConfig) -> None:
                 )
             else:
                 run_blind_study(app)
-        except StoreError as err:
+        except (StoreError, ClusterError, SweepInterrupted) as err:
             raise UserError(str(err)) from None
+        except KeyboardInterrupt:
+            raise UserError(
+                f"interrupted: the fits stored so far are kept in {app.output_dir}; "
+                "rerun the same command to resume"
+            ) from None
         print(f"{app.sweep.name}: done in {time.perf_counter() - start:.1f} s")
         print(f"Output folder: {app.output_dir.resolve()}")
         return
@@ -58,7 +64,7 @@ def run_app(app: AppConfig) -> None:
         app = replace(app, cluster=replace(app.cluster, kind="sync"))
     try:
         store_path = run(app, progress=app.sweep is not None)
-    except StoreError as err:
+    except (StoreError, ClusterError, SweepInterrupted) as err:
         raise UserError(str(err)) from None
     if app.sweep is None:
         _print_single(store_path, app, time.perf_counter() - start)

@@ -116,6 +116,9 @@ def _cluster_config(node: DictConfig) -> ClusterConfig:
         raise ConfigError("cluster=address needs cluster.address=tcp://HOST:PORT")
     if cluster.kind in ("local", "slurm", "pbs") and not (cluster.n_workers and cluster.n_workers >= 1):
         raise ConfigError(f"cluster.n_workers must be at least 1; got {cluster.n_workers}")
+    timeout = cluster.worker_timeout
+    if isinstance(timeout, bool) or not (isinstance(timeout, int | float) and timeout > 0):
+        raise ConfigError(f"cluster.worker_timeout must be a positive number of seconds; got {timeout!r}")
     return cluster
 
 

@@ -22,10 +22,19 @@ from pipeline.config import AppConfig, ConfigError
 from pipeline.data import experiment_arrays
 from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
 from pipeline.models import effects
-from pipeline.runner import RunSpec, run_one
-from pipeline.schema import DATA_VARIABLES, STATUS_DONE, VARIABLES
-from pipeline.store import ResultsStore, writer_lock
-from pipeline.sweep import _provenance, load_dataset
+from pipeline.runner import RunSpec
+from pipeline.schema import DATA_VARIABLES, FINISHED, VARIABLES, spec_coords, string_array
+from pipeline.store import ResultsStore, check_identity, writer_lock
+from pipeline.sweep import (
+    RunService,
+    StorePlan,
+    block_size,
+    dataset_extra,
+    identity,
+    load_dataset,
+    store_attrs,
+    verify,
+)
 
 log = logging.getLogger(__name__)
 
@@ -40,12 +49,17 @@ def parameter_union(nominal: str) -> list[str]:
 
 
 class StoreFitter:
-    """A :data:`pipeline.diagnose.fitting.FitFn` that runs jobs on ``ex`` and keeps them in a store.
+    """A :data:`pipeline.diagnose.fitting.FitFn` that runs jobs through the sweeps'
+    :class:`pipeline.sweep.RunService` and keeps them in a store.
+
+    The store's identity (:func:`pipeline.sweep.identity`: the DE, model, data and every diagnosis
+    setting, the held-out label included, and the dataset's content hash) is checked when the
+    fitter is made, before any fit: a store of another diagnosis is refused, untouched.
 
     Parameters
     ----------
     path : the ``results.zarr`` to create or extend.
-    app : the resolved configuration (data settings, root seed, provenance).
+    app : the resolved configuration (data settings, root seed, diagnosis settings, provenance).
     dataset : the dataset every job refers to; stored once with the template.
     ex : an executor from :func:`pipeline.cluster.executor`.
     generations, pop_size : the largest history and population of any job (the store's axes).
@@ -67,78 +81,65 @@ class StoreFitter:
         self.records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
         self.data = replace(app.data, fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
         self.nominal = app.model.name
-        self.axes = {
-            "generation": np.arange(generations + 1),
-            "member": np.arange(pop_size),
-            "param": np.array(parameter_union(self.nominal), dtype="<U32"),
-            "experiment": dataset.experiment.values.astype("<U64"),
-            "time": dataset.time.values,
-        }
-        self.variables = {**VARIABLES, **DATA_VARIABLES}
-        self.store: ResultsStore | None = None
+        self.identity = identity(app, dataset)
+        if self.path.exists():
+            check_identity(self.path, self.identity)
+        self.plan = StorePlan(
+            coords={},
+            variables={**VARIABLES, **DATA_VARIABLES},
+            axes={
+                "generation": np.arange(generations + 1),
+                "member": np.arange(pop_size),
+                "param": string_array(parameter_union(self.nominal)),
+                "experiment": string_array(dataset.experiment.values),
+                "time": dataset.time.values,
+            },
+            extra=dataset_extra(dataset),
+            attrs=store_attrs(app, self.nominal, 1.0 / float(dataset.attrs["fs"]), self.identity, dataset),
+            kinds=(dataset.attrs["input_kind"], dataset.attrs["output_kind"]),
+        )
+        self.service: RunService | None = None
         self.n_fits = 0
 
     def _spec(self, job: FitJob) -> RunSpec:
         return run_spec(job, self.records, self.data, root_seed=self.app.seed, key=self.prefix + job.key)
 
-    def _coords(self, specs: list[RunSpec]) -> dict[str, list]:
-        return {
-            "run_key": [s.key for s in specs],
-            "study": [s.study for s in specs],
-            "fitted_on": [s.experiment for s in specs],
-            "model": [s.model for s in specs],
-            "seed": [0 for _ in specs],
-            "stage": [1 for _ in specs],
-            "de_strategy": [s.de.strategy for s in specs],
-            "de_F": [s.de.F for s in specs],
-            "de_CR": [s.de.CR for s in specs],
-            "de_pop_size": [s.de.pop_size for s in specs],
-        }
-
     def _ensure_rows(self, specs: list[RunSpec]) -> dict[str, int]:
         """Rows for the specs' keys, created where missing; their indices by key."""
-        if self.store is None:
-            attrs = {
-                "config": json.dumps(self.app.resolved, default=str),
-                "sweep": self.app.sweep.name,
-                "model": self.nominal,
-                "dt": 1.0 / float(self.dataset.attrs["fs"]),
-                "substeps": self.app.data.substeps,
-                "input_hold": self.app.data.input_hold,
-                "input_kind": self.dataset.attrs["input_kind"],
-                "output_kind": self.dataset.attrs["output_kind"],
-                **_provenance(),
-            }
-            extra = (
-                self.dataset[["input", "output"]]
-                .rename(input="data_input", output="data_output")
-                .drop_attrs()
-            )
-            if "n_samples" in self.dataset.coords:
-                extra = extra.drop_vars("n_samples")
-                extra["data_n_samples"] = ("experiment", self.dataset["n_samples"].values.astype("int64"))
-            self.store = ResultsStore.open_or_create(
-                self.path, self._coords(specs), self.variables, self.axes, attrs, extra
-            )
-        keys = list(self.store.keys())
-        new = [s for s in specs if s.key not in keys]
+        if self.service is None:
+            if self.path.exists():
+                check_identity(self.path, self.identity)
+                store = ResultsStore(self.path)
+                verify(store)
+            else:
+                self.plan.coords = spec_coords(specs, on_data=True)
+                # blocks sized for the first batch: the diagnosis decides its fits as it goes
+                block = block_size(len(specs), self.ex.n_workers, self.plan.row_bytes())
+                store = self.plan.create(self.path, block)
+            self.service = RunService(store, self.ex)
+        store = self.service.store
+        keys = list(store.keys())
+        known = set(keys)
+        new = [s for s in specs if s.key not in known]
         if new:
-            self.store.append_rows(self._coords(new), self.variables, self.axes)
-            keys = list(self.store.keys())
+            store.append_rows(spec_coords(new, on_data=True))
+            keys += [s.key for s in new]
         return {k: i for i, k in enumerate(keys)}
 
     def __call__(self, jobs) -> list[FitResult]:
         specs = [self._spec(j) for j in jobs]
         index = self._ensure_rows(specs)
-        status = self.store.status()
-        todo = [(index[s.key], s) for s in specs if status[index[s.key]] != STATUS_DONE]
-        for batch in self.ex.map_batches(run_one, todo):
-            failed = [(i, err) for i, _, err in batch if err is not None]
-            if failed:
-                raise RuntimeError(f"a diagnosis fit failed: {failed[0][1]!r}")
-            self.store.write_runs([(i, result) for i, result, _ in batch])
+        store = self.service.store
+        status, _ = store.status()
+        todo = [(index[s.key], s) for s in specs if status[index[s.key]] not in FINISHED]
+        self.service.run(todo)
+        if self.service.failures:
+            key, msg = self.service.failures[0]
+            raise RuntimeError(f"a diagnosis fit failed: {key}: {msg}")
         self.n_fits += len(todo)
-        stored = xr.open_zarr(self.path, consolidated=False)
+        if todo or not (self.path / ".zmetadata").exists():
+            store.finish()  # consolidated after every batch: the store reads cleanly at any pause
+        stored = xr.open_zarr(self.path, consolidated=True)
         return [
             result_from_run(stored.isel(run=index[s.key]).load(), j) for s, j in zip(specs, jobs, strict=True)
         ]
@@ -202,7 +203,8 @@ def run_diagnose(app: AppConfig) -> dict:
     app.output_dir.mkdir(parents=True, exist_ok=True)
     path = app.output_dir / app.store_name
     start = time.perf_counter()
-    with writer_lock(path), executor(app.cluster, [app.model.name]) as ex:
+    # the cluster first: a cluster that does not work leaves nothing behind, not even a lock
+    with executor(app.cluster, [app.model.name]) as ex, writer_lock(path):
         fitter = StoreFitter(
             path, app, dataset, ex, generations=_max_generations(app), pop_size=app.de.pop_size
         )

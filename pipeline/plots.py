@@ -204,11 +204,11 @@ def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
 
 def _fit_predictions(ds: xr.Dataset, study: str):
     """Per fit of a study: its lowest-cost run's prediction of every experiment."""
-    from pipeline.tables import fit_name
+    from pipeline.tables import fit_names
 
     dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
     sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    fits = fit_names(sub)
     cost = sub.best_cost.isel(generation=-1).values
     out = {}
     for fit in dict.fromkeys(fits):
@@ -281,12 +281,12 @@ def valve_loops(ds: xr.Dataset, study: str, path: Path) -> Path:
     """Fig. 17: hysteretic force against relative displacement of each Bouc-Wen fit's best run on
     every experiment."""
     from pipeline.models.valve import boucwen_loops
-    from pipeline.tables import fit_name
+    from pipeline.tables import fit_names
 
     dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
     hold = str(ds.attrs.get("input_hold", "zoh"))
     sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    fits = fit_names(sub)
     cost = sub.best_cost.isel(generation=-1).values
     names = list(dict.fromkeys(fits))
     fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.4), squeeze=False)

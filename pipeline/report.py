@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from pipeline.plots import build_figures
-from pipeline.results import open_results
+from pipeline.results import check_store, open_results
+from pipeline.store import StoreError
 from pipeline.tables import build_tables, write_table
 
 NOTES = {
@@ -45,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="do not print the tables")
     args = parser.parse_args(argv)
     try:
+        check_store(args.output_dir)
         written = build_reports(args.output_dir, print_tables=not args.quiet)
-    except FileNotFoundError as err:
+    except (FileNotFoundError, StoreError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"wrote {len(written)} tables and figures under {args.output_dir.resolve()}")

@@ -2,32 +2,73 @@
 
 from pathlib import Path
 
+import numpy as np
 import xarray as xr
 
-from pipeline.schema import STATUS_DONE
+from pipeline.schema import FINISHED, RUN_COORDS
 
 
-def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
-    """Open a results store lazily, ``run`` indexed by the run key.
-
-    Parameters
-    ----------
-    path : a ``results.zarr`` store, or the output folder holding one.
-    done_only : keep only the runs whose status is done (the others hold no data yet).
-
-    Returns
-    -------
-    xarray.Dataset in the DESIGN.md results layout.
-    """
+def store_path(path: str | Path) -> Path:
+    """The ``results.zarr`` at ``path``, or inside the output folder ``path``."""
     path = Path(path)
     if (path / "results.zarr").exists():
         path = path / "results.zarr"
     if not path.exists():
         raise FileNotFoundError(f"no results store at {path}")
-    ds = xr.open_zarr(path, consolidated=False)
-    ds = ds.assign_coords(run=ds["run_key"].values)
+    return path
+
+
+def check_store(path: str | Path) -> None:
+    """Verify every finished block of a store (:meth:`pipeline.store.ResultsStore.verify`) and
+    refuse a damaged one, naming the first damaged file in one line.
+
+    Raises
+    ------
+    StoreError
+        naming the file; rerunning the sweep's command recomputes the damaged runs.
+    """
+    from pipeline.store import ResultsStore, StoreError, read_attrs
+
+    path = store_path(path)
+    read_attrs(path)
+    store = ResultsStore(path, mode="r")
+    status, damage = store.status()
+    damage += store.verify(status)
+    if damage:
+        first = damage[0]
+        more = f" (and {len(damage) - 1} more damaged blocks)" if len(damage) > 1 else ""
+        raise StoreError(
+            f"{path / first.file} is damaged ({first.reason}){more}; rerun the sweep's command to "
+            "recompute its runs"
+        )
+
+
+def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
+    """Open a results store: the run coordinates in memory and indexed, the data lazy (dask).
+
+    ``run`` is indexed by the run key; every other run coordinate (``nsr``, ``study``, ``seed``,
+    ``status``, ...) is a plain numpy coordinate, so that ``ds.where(ds.nsr == 10, drop=True)``,
+    ``ds.isel(run=ds.nsr == 10)`` and ``ds.groupby("nsr").mean()`` work as on any dataset.
+
+    Parameters
+    ----------
+    path : a ``results.zarr`` store, or the output folder holding one.
+    done_only : keep only the finished runs (status done or diverged): the others hold no data yet.
+
+    Returns
+    -------
+    xarray.Dataset in the DESIGN.md results layout (see :mod:`pipeline.store`).
+    """
+    path = store_path(path)
+    # consolidated once a sweep has ended; a store being written is read array by array
+    ds = xr.open_zarr(path, consolidated=(path / ".zmetadata").exists())
+    coords = {n: ds[n].values for n in RUN_COORDS if n in ds.variables and ds[n].dims == ("run",)}
+    ds = ds.assign_coords(
+        {name: xr.Variable(("run",), values, ds[name].attrs) for name, values in coords.items()}
+    )
+    ds = ds.assign_coords(run=xr.Variable(("run",), coords["run_key"], {"long_name": "run key"}))
     if done_only:
-        ds = ds.isel(run=(ds["status"] == STATUS_DONE).values)
+        ds = ds.isel(run=np.isin(coords["status"], FINISHED))
     return ds
 
 

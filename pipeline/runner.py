@@ -60,6 +60,8 @@ class RunSpec:
     init_from: str = ""
     #: name of the DE setting in a study that compares settings, else ""
     de_setting: str = ""
+    #: name of the fit of a ``fits`` study, else ""
+    fit: str = ""
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -66,6 +66,8 @@ class ClusterConfig:
     memory: str = "2GiB"
     walltime: str = "01:00:00"
     job_extra_directives: tuple[str, ...] = ()
+    #: seconds to wait for the first worker to join before giving up
+    worker_timeout: float = 60.0
 
 
 @dataclass(frozen=True)

@@ -1,37 +1,74 @@
-"""Expand a sweep into run specs, run them on an executor, store each as it finishes, resume.
+"""Expand a sweep into run specs, run them in blocks on an executor into the store, resume.
 
 A run's key names its place in the sweep (study, noise kind, level, stage, seed); the key fixes its
 DE generator and the (kind, level, seed) triple fixes its noise, so results never depend on
 scheduling order. The ``ranges`` study runs its stages in order: stage ``s + 1`` searches the box
 ``mean +- std`` of the stage-``s`` best vectors read back from the store (eq. 13).
+
+One task is one block of consecutive runs (one chunk of every per-run array, see
+:mod:`pipeline.store`): the worker runs them and writes them itself, so the driver only creates
+the template, tracks which blocks are done and never handles run data. :class:`RunService` is that
+path, for every sweep and for the diagnosis.
+
+Order of a sweep, so that a command that is refused changes nothing: the input is validated and the
+runs planned; an existing store's identity (everything that determines a run's result) is compared
+with the plan's; the cluster is started and must have a worker; only then is the writer lock taken
+and the store created or, on resume, verified block by block.
 """
 
+import dataclasses
+import hashlib
+import json
 import logging
+import math
+import platform
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import xarray as xr
 from tqdm import tqdm
 
 from pipeline.cluster import executor
-from pipeline.config import AppConfig, ConfigError, FitConfig, StudyConfig
 from pipeline.data import experiment_arrays
 from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
-from pipeline.schema import DATA_VARIABLES, SIMULATED_VARIABLES, STATUS_DONE, VARIABLES
-from pipeline.store import ResultsStore, writer_lock
+from pipeline.schema import (
+    DATA_VARIABLES,
+    FINISHED,
+    SIMULATED_VARIABLES,
+    STATUS_DONE,
+    VARIABLES,
+    spec_coords,
+    string_array,
+)
+from pipeline.settings import AppConfig, ConfigError, FitConfig, StudyConfig
+from pipeline.store import (
+    Layout,
+    ResultsStore,
+    check_identity,
+    check_not_busy,
+    write_block,
+    writer_lock,
+)
 
 log = logging.getLogger(__name__)
 
 #: the smallest half-width of a reduced range, relative to its centre, so that a stage whose runs
 #: all agree still leaves a searchable box
 MIN_RELATIVE_HALF_WIDTH = 1e-9
+
+
+class SweepInterrupted(RuntimeError):
+    """Ctrl-C: the cluster is closed, every block written so far is kept; rerun to resume."""
 
 
 @dataclass(frozen=True)
@@ -181,6 +218,7 @@ def _fit_stages(app: AppConfig, study: StudyConfig, dataset: xr.Dataset | None) 
                     seed=seed,
                     fit_on=f.on,
                     experiment="+".join(f.on),
+                    fit=f.name,
                     init_from="" if f.init is None else fit_key(study.name, f.init, seed),
                 )
             )
@@ -220,6 +258,8 @@ def reduced_range(best: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: 
 
 
 def _stage_bounds(store_path: Path, app: AppConfig, stage: Stage) -> tuple[np.ndarray, np.ndarray]:
+    """The box of a ranges stage: eq. 13 over the best vectors of the previous stage's runs that
+    did not diverge."""
     ds = open_results(store_path)
     prev = ds.isel(run=((ds.study == stage.study.name) & (ds.stage == stage.number - 1)).values)
     expected = len(stage.specs)
@@ -228,12 +268,101 @@ def _stage_bounds(store_path: Path, app: AppConfig, stage: Stage) -> tuple[np.nd
             f"stage {stage.number - 1} of {stage.study.name!r} has {prev.sizes['run']} of "
             f"{expected} runs done; cannot reduce its range"
         )
-    best = prev["best_params"].isel(generation=-1).values
-    return reduced_range(best, np.array(app.model.free), prev["lower"].values[0], prev["upper"].values[0])
+    done = prev.isel(run=(prev.status == STATUS_DONE).values)
+    if done.sizes["run"] < 2:
+        raise RuntimeError(
+            f"stage {stage.number - 1} of {stage.study.name!r} has {done.sizes['run']} runs that did not "
+            "diverge; the range reduction (eq. 13) needs at least 2"
+        )
+    best = done["best_params"].isel(generation=-1).values
+    return reduced_range(best, np.array(app.model.free), done["lower"].values[0], done["upper"].values[0])
 
 
-def _provenance() -> dict[str, str]:
-    versions = {}
+# ---------------------------------------------------------------- identity and provenance
+
+
+def _flatten(tree: Any, prefix: str) -> dict[str, Any]:
+    """Dotted keys of nested mappings; anything else (lists included) is a value."""
+    if isinstance(tree, dict):
+        out: dict[str, Any] = {}
+        for k, v in tree.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    if isinstance(tree, tuple | list):
+        return {prefix: [_plain(v) for v in tree]}
+    return {prefix: _plain(tree)}
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return {k: _plain(v) for k, v in dataclasses.asdict(value).items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def dataset_digest(dataset: xr.Dataset) -> str:
+    """SHA-256 of what a run sees of a dataset: its signals, labels, time axis, lengths and kinds
+    (a file moved or converted to another format keeps its digest; one changed sample does not)."""
+    h = hashlib.sha256()
+    for name in ("input", "output", "time", "experiment", "n_samples"):
+        if name in dataset.variables:
+            values = dataset[name].values
+            h.update(name.encode())
+            h.update(str(values.dtype.kind).encode())
+            h.update(
+                np.ascontiguousarray(values.astype(str) if values.dtype.kind in "OUS" else values).tobytes()
+            )
+    for key in ("fs", "input_kind", "output_kind"):
+        h.update(f"{key}={dataset.attrs.get(key)!r}".encode())
+    return h.hexdigest()
+
+
+def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[str] | None = None) -> dict:
+    """Everything that determines the runs' results, as flat dotted keys (the command line's
+    names where there is one): the resolved DE settings, the root seed, the model with its bounds,
+    free flags and scales, the data settings (input hold, substeps, noise, ...) and a content hash
+    of the dataset, every study as it will run (its own DE settings, seeds, levels, model), the
+    diagnosis settings, and the run keys. The cluster and the store's name are not in it."""
+    out: dict[str, Any] = {}
+    out.update(_flatten(_plain(app.de), "de"))
+    m = app.model
+    out["model.name"] = m.name
+    for field, values in _plain(m).items():
+        if isinstance(values, list) and len(values) == len(m.param_names) and field != "param_names":
+            for p, v in zip(m.param_names, values, strict=True):
+                out[f"model.params.{p}.{field}"] = v
+    out.update(_flatten({k: v for k, v in _plain(app.data).items() if k != "path"}, "data"))
+    if dataset is not None:
+        out["data.content_sha256"] = dataset_digest(dataset)
+    out["seed"] = app.seed
+    if app.sweep is not None:
+        out["sweep.name"] = app.sweep.name
+        for study in app.sweep.studies:
+            out.update(_flatten(_plain(study), f"sweep.studies.{study.name}"))
+    if app.diagnose is not None:
+        out.update(_flatten(_plain(app.diagnose), "diagnose"))
+    if keys is not None:
+        out["runs.count"] = len(keys)
+        out["runs.sha256"] = hashlib.sha256("\n".join(keys).encode()).hexdigest()
+    return out
+
+
+def _command() -> str:
+    args = sys.argv[1:]
+    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python"
+    return " ".join(["pipeline" if name in ("__main__.py", "pipeline") else name, *args])
+
+
+def provenance() -> dict[str, str]:
+    """Versions, commit and command as JSON attributes (``versions``, ``provenance``)."""
+    from pipeline import __version__
+
+    versions = {"pipeline": __version__, "python": sys.version.split()[0]}
     for pkg in ("numpy", "numba", "scipy", "dask", "distributed", "xarray", "zarr", "hydra-core"):
         try:
             versions[pkg] = metadata.version(pkg)
@@ -252,79 +381,29 @@ def _provenance() -> dict[str, str]:
         )
     except (OSError, subprocess.SubprocessError):
         commit = "unknown"
-    return {"versions": str(versions), "git_commit": commit, "python": sys.version.split()[0]}
-
-
-def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None = None) -> ResultsStore:
-    """Create the sweep's template store, or reopen it to resume."""
-    import json
-
-    specs = [s for st in stages for s in st.specs]
-    keys = [s.key for s in specs]
-    if len(set(keys)) != len(keys):
-        raise ValueError("two runs of the sweep share a key; study names must be unique")
-    n_gen = specs[0].de.generations + 1
-    n_mem = max(s.de.pop_size for s in specs)  # smaller populations leave NaN members
-    for s in specs:
-        if s.de.generations + 1 != n_gen:
-            raise ValueError("every study of one sweep must use the same de.generations")
-    on_data = [s.records is not None for s in specs]
-    if any(on_data) and not all(on_data):
-        raise ValueError("one sweep cannot mix studies of simulated records and of a measured dataset")
-    coords = {
-        name: [getattr(s, attr) for s in specs]
-        for name, attr in (
-            ("run_key", "key"),
-            ("study", "study"),
-            ("noise_kind", "noise_kind"),
-            ("nsr", "nsr"),
-            ("stage", "stage"),
-            ("seed", "seed"),
-            ("experiment", "experiment"),
-            ("model", "model"),
-            ("init_from", "init_from"),
-        )
+    prov = {
+        "git_commit": commit,
+        "command": _command(),
+        "host": platform.node(),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "versions": versions,
     }
-    # the DE settings of every run, so that studies with different settings stay comparable
-    coords.update(
-        {
-            "de_setting": [s.de_setting for s in specs],
-            "de_strategy": [s.de.strategy for s in specs],
-            "de_F": [s.de.F for s in specs],
-            "de_CR": [s.de.CR for s in specs],
-            "de_pop_size": [s.de.pop_size for s in specs],
-        }
-    )
-    if all(on_data):  # there ``experiment`` is the dataset's dimension
-        coords["fitted_on"] = coords.pop("experiment")
-    params: list[str] = []
-    for s in specs:  # the union of every model's parameters, in order of first appearance
-        params += [p for p in s.param_names if p not in params]
-    axes = {
-        "generation": np.arange(n_gen),
-        "member": np.arange(n_mem),
-        "param": np.array(params, dtype="<U32"),
-    }
-    variables = dict(VARIABLES)
-    extra = None
-    if dataset is None:
-        variables.update(SIMULATED_VARIABLES)
-        axes["time"] = np.arange(app.data.n_samples) / app.data.fs
-        dt = app.data.dt
-    else:
-        variables.update(DATA_VARIABLES)
-        axes["experiment"] = dataset.experiment.values.astype("<U64")
-        axes["time"] = dataset.time.values
-        extra = dataset[["input", "output"]].rename(input="data_input", output="data_output")
-        extra = extra.assign_coords(experiment=axes["experiment"]).drop_attrs()
-        if "n_samples" in dataset.coords:
-            extra["data_n_samples"] = ("experiment", dataset["n_samples"].values.astype("int64"))
-            extra = extra.drop_vars("n_samples", errors="ignore")
-        dt = 1.0 / float(dataset.attrs["fs"])
-    attrs = {
-        "config": json.dumps(app.resolved, default=str),
-        "sweep": app.sweep.name if app.sweep else "identify",
-        "model": specs[0].model,
+    return {"versions": json.dumps(versions), "provenance": json.dumps(prov), "git_commit": commit}
+
+
+def store_attrs(
+    app: AppConfig, model: str, dt: float, ident: dict, dataset: xr.Dataset | None = None
+) -> dict[str, Any]:
+    """The dataset attributes of a new store: CF ``title`` and ``history``, the resolved config and
+    the identity as JSON, provenance, and what tables need to resimulate (model, dt, substeps)."""
+    name = app.sweep.name if app.sweep else "identify"
+    prov = provenance()
+    created = json.loads(prov["provenance"])["created"]
+    return {
+        "title": f"pipeline results: {name} ({model})",
+        "history": f"{created} {_command()}",
+        "sweep": name,
+        "model": model,
         "dt": dt,
         "substeps": app.data.substeps,
         "input_hold": app.data.input_hold,
@@ -333,10 +412,254 @@ def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None =
             if dataset is not None
             else {}
         ),
-        **_provenance(),
+        "config": json.dumps(app.resolved, default=str),
+        "identity": json.dumps(ident),
+        **prov,
     }
-    app.output_dir.mkdir(parents=True, exist_ok=True)
-    return ResultsStore.open_or_create(app.output_dir / app.store_name, coords, variables, axes, attrs, extra)
+
+
+def dataset_extra(dataset: xr.Dataset) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+    """A measured dataset as stored once beside its fits: ``data_input``, ``data_output`` and the
+    experiments' lengths."""
+    extra = {
+        "data_input": (("experiment", "time"), dataset["input"].values),
+        "data_output": (("experiment", "time"), dataset["output"].values),
+    }
+    if "n_samples" in dataset.variables:
+        extra["data_n_samples"] = (("experiment",), dataset["n_samples"].values.astype("int64"))
+    return extra
+
+
+# ---------------------------------------------------------------- the store's plan
+
+
+#: tasks per worker a sweep is cut into at least, so that no worker idles long at the end
+TASKS_PER_WORKER = 8
+#: runs per block once each worker still gets two tasks: at most one file per 50 runs per array
+MIN_BLOCK = 50
+#: the largest uncompressed chunk of any array (memory of a task, granularity of reading)
+MAX_CHUNK_BYTES = 32 * 2**20
+
+
+def block_size(runs_per_stage: float, n_workers: int, row_bytes: int) -> int:
+    """Runs per block (one task, one chunk along ``run``).
+
+    ``B = min(cap, max(ceil(R / (8 W)), min(50, ceil(R / (2 W)))))`` for ``R`` runs per stage and
+    ``W`` workers: at least 8 tasks per worker for load balance, but at least 50 runs per block as
+    long as every worker still gets two tasks; ``cap`` keeps the largest chunk within 32 MiB.
+    """
+    w = max(1, n_workers)
+    balance = math.ceil(runs_per_stage / (TASKS_PER_WORKER * w))
+    floor = min(MIN_BLOCK, math.ceil(runs_per_stage / (2 * w)))
+    cap = max(1, MAX_CHUNK_BYTES // max(row_bytes, 1))
+    return max(1, min(cap, max(balance, floor)))
+
+
+@dataclass
+class StorePlan:
+    """What a new store holds before any run: run coordinates, variables, axes, dataset, attrs."""
+
+    coords: dict[str, np.ndarray]
+    variables: dict[str, tuple[str, ...]]
+    axes: dict[str, np.ndarray]
+    extra: dict[str, tuple[tuple[str, ...], np.ndarray]]
+    attrs: dict[str, Any]
+    kinds: tuple[str | None, str | None]
+
+    def row_bytes(self) -> int:
+        """Bytes of one run's row of the largest variable."""
+        sizes = {d: len(v) for d, v in self.axes.items()}
+        return 8 * max(math.prod(sizes[d] for d in dims[1:]) for dims in self.variables.values())
+
+    def expected(self) -> dict[str, np.ndarray]:
+        """The arrays the driver writes, as they must read back."""
+        out = {**self.coords}
+        out.update({d: np.asarray(v) for d, v in self.axes.items()})
+        out.update({n: np.asarray(v) for n, (_, v) in self.extra.items()})
+        return out
+
+    def create(self, path: Path, block: int) -> ResultsStore:
+        return ResultsStore.create(
+            path,
+            coords=self.coords,
+            variables=self.variables,
+            axes=self.axes,
+            attrs=self.attrs,
+            block=block,
+            extra=self.extra,
+            kinds=self.kinds,
+        )
+
+
+def plan_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None, ident: dict) -> StorePlan:
+    """The template of the sweep's store."""
+    specs = [s for st in stages for s in st.specs]
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise ValueError(f"two runs of the sweep share the key {dup!r}")
+    n_gen = specs[0].de.generations + 1
+    n_mem = max(s.de.pop_size for s in specs)  # smaller populations leave NaN members
+    for s in specs:
+        if s.de.generations + 1 != n_gen:
+            raise ValueError("every study of one sweep must use the same de.generations")
+    on_data = [s.records is not None for s in specs]
+    if any(on_data) and not all(on_data):
+        raise ValueError("one sweep cannot mix studies of simulated records and of a measured dataset")
+    params: list[str] = []
+    for s in specs:  # the union of every model's parameters, in order of first appearance
+        params += [p for p in s.param_names if p not in params]
+    axes = {
+        "generation": np.arange(n_gen),
+        "member": np.arange(n_mem),
+        "param": string_array(params),
+    }
+    variables = dict(VARIABLES)
+    extra = {}
+    model = get_model(specs[0].model)
+    kinds = (model.input_kind, model.output_kind)
+    if dataset is None:
+        variables.update(SIMULATED_VARIABLES)
+        axes["time"] = np.arange(app.data.n_samples) / app.data.fs
+        dt = app.data.dt
+    else:
+        variables.update(DATA_VARIABLES)
+        axes["experiment"] = string_array(dataset.experiment.values)
+        axes["time"] = dataset.time.values
+        extra = dataset_extra(dataset)
+        dt = 1.0 / float(dataset.attrs["fs"])
+        kinds = (dataset.attrs["input_kind"], dataset.attrs["output_kind"])
+    return StorePlan(
+        coords=spec_coords(specs, on_data=all(on_data)),
+        variables=variables,
+        axes=axes,
+        extra=extra,
+        attrs=store_attrs(app, specs[0].model, dt, ident, dataset),
+        kinds=kinds,
+    )
+
+
+def open_or_create(
+    path: Path, store_plan: StorePlan, ident: dict, runs_per_stage: float, n_workers: int
+) -> ResultsStore:
+    """Create the store, or reopen it to resume: its identity checked (again: another process may
+    have created it meanwhile), its template repaired, every finished block verified and any
+    damaged one marked pending, naming the file."""
+    if not path.exists():
+        return store_plan.create(path, block_size(runs_per_stage, n_workers, store_plan.row_bytes()))
+    check_identity(path, ident)
+    store = ResultsStore(path)
+    for name in store.check_template(store_plan.expected()):
+        log.warning("%s was damaged and has been rewritten from the plan", path / name)
+    verify(store)
+    return store
+
+
+def verify(store: ResultsStore) -> int:
+    """Mark pending every finished run whose block fails verification; return how many."""
+    status, damage = store.status()
+    damage += store.verify(status)
+    rows = sorted({r for d in damage for r in d.rows})
+    for d in damage:
+        log.warning(
+            "%s is damaged (%s): its %d run(s) will be recomputed", store.path / d.file, d.reason, len(d.rows)
+        )
+    if rows:
+        store.mark_pending(rows)
+    return len(rows)
+
+
+# ---------------------------------------------------------------- running blocks
+
+
+@dataclass(frozen=True)
+class BlockOutcome:
+    """What a block's task returns to the driver: counts and timings only."""
+
+    rows: tuple[int, ...]
+    done: int
+    diverged: tuple[str, ...]
+    failures: tuple[tuple[str, str], ...]
+    run_seconds: float
+    write_seconds: float
+
+
+def run_block(layout: Layout, rows: tuple[int, ...], specs: Sequence[RunSpec]) -> BlockOutcome:
+    """The task of one block: run every spec, then write them all into their rows of the store,
+    ``status`` last. A run that raises is reported and left pending; the others are stored."""
+    start = time.perf_counter()
+    runs, failures = [], []
+    for spec in specs:
+        try:
+            runs.append(run_one(spec))
+        except Exception as err:
+            runs.append(None)
+            failures.append((spec.key, repr(err)))
+    ran = time.perf_counter()
+    written = write_block(layout, rows, runs)
+    return BlockOutcome(
+        rows=tuple(rows),
+        done=written.done,
+        diverged=written.diverged,
+        failures=tuple(failures),
+        run_seconds=ran - start,
+        write_seconds=written.write_seconds,
+    )
+
+
+class RunService:
+    """Runs specs into their rows of a store on an executor, one task per block: the one path of
+    every sweep and of the diagnosis.
+
+    Parameters
+    ----------
+    store : the store whose rows the specs fill (created, and verified on resume).
+    ex : an executor from :func:`pipeline.cluster.executor`.
+    bar : an optional progress bar, advanced as each block is stored.
+    """
+
+    def __init__(self, store: ResultsStore, ex, bar: tqdm | None = None):
+        self.store, self.ex, self.bar = store, ex, bar
+        self.layout = store.layout()
+        self.runs = self.tasks = 0
+        self.run_time = self.write_time = 0.0
+        self.diverged: list[str] = []
+        self.failures: list[tuple[str, str]] = []
+
+    def run(self, items: Sequence[tuple[int, RunSpec]]) -> None:
+        """Run ``(row, spec)`` pairs and store them; returns once all are stored (or failed).
+
+        The rows are grouped by block; no two tasks of one call share a block, and a block that
+        earlier calls wrote in part is completed only now, after they returned.
+        """
+        by_row = dict(items)
+        tasks = [
+            (self.layout, tuple(rows), [by_row[r] for r in rows])
+            for rows in self.store.blocks_of(list(by_row)).values()
+        ]
+        for index, out, err in self.ex.map(run_block, tasks):
+            rows = tasks[index][1]
+            self.tasks += 1
+            if err is not None:  # the task itself failed: its runs stay pending
+                self.failures += [(by_row[r].key, repr(err)) for r in rows]
+                log.error("block of runs %d-%d failed: %r", rows[0], rows[-1], err)
+            else:
+                self.runs += out.done
+                self.run_time += out.run_seconds
+                self.write_time += out.write_seconds
+                self.diverged += out.diverged
+                self.failures += out.failures
+                for key, msg in out.failures:
+                    log.error("run %s failed: %s", key, msg)
+            if self.bar is not None:
+                self.bar.update(len(rows))
+
+    def write_share(self) -> float:
+        """The share of the workers' time spent writing the store."""
+        return self.write_time / max(self.run_time + self.write_time, 1e-12)
+
+
+# ---------------------------------------------------------------- the sweep
 
 
 def load_dataset(app: AppConfig) -> xr.Dataset | None:
@@ -367,79 +690,133 @@ def check_models_fit_data(app: AppConfig, dataset: xr.Dataset) -> None:
 def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> Path:
     """Run (or resume) every stage of ``app``'s sweep into its store; return the store path.
 
-    Runs already marked done are not recomputed. A run that raises is logged and left pending,
-    so rerunning the same command retries it.
+    Runs already finished (and verified) are not recomputed. A run that raises is logged and left
+    pending, so rerunning the same command retries it.
+
+    Raises
+    ------
+    ConfigError
+        for bad input, before anything is created.
+    StoreError
+        if the store belongs to other settings, is foreign, or is being written; it is left untouched.
+    ClusterError
+        if the cluster has no scheduler or no worker; nothing is created.
+    SweepInterrupted
+        on Ctrl-C, once the cluster is closed; the blocks stored so far are kept.
     """
-    try:  # everything that can be wrong with the input is found here, before any run is dispatched
+    stats = {} if stats is None else stats
+    t0 = time.perf_counter()
+    try:  # everything that can be wrong with the input is found here, before anything is created
         dataset = load_dataset(app)
         if dataset is not None:
             check_models_fit_data(app, dataset)
         stages = plan(app, dataset)
+        keys = [s.key for st in stages for s in st.specs]
+        ident = identity(app, dataset, keys)
+        store_plan = plan_store(app, stages, dataset, ident)
     except (ValueError, FileNotFoundError) as err:
         raise ConfigError(str(err)) from err
-    app.output_dir.mkdir(parents=True, exist_ok=True)
-    with writer_lock(app.output_dir / app.store_name):
-        try:
-            store = open_store(app, stages, dataset)
-        except ValueError as err:
-            raise ConfigError(str(err)) from err
-        return _dispatch(app, stages, store, progress, {} if stats is None else stats)
+    path = app.output_dir / app.store_name
+    if path.exists():
+        check_identity(path, ident)
+    check_not_busy(path)
+    stats["plan_seconds"] = time.perf_counter() - t0
+    progress_state = {"stored": 0, "total": len(keys)}
+    try:
+        t1 = time.perf_counter()
+        with executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex:
+            stats["cluster_seconds"] = time.perf_counter() - t1
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with writer_lock(path):
+                t2 = time.perf_counter()
+                store = open_or_create(path, store_plan, ident, len(keys) / len(stages), ex.n_workers)
+                stats["open_seconds"] = time.perf_counter() - t2
+                _dispatch(app, stages, store, ex, progress, stats, progress_state)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(
+            f"interrupted: {progress_state['stored']} of {progress_state['total']} runs are stored in "
+            f"{path}; rerun the same command to resume"
+        ) from None
+    return path
 
 
-def _dispatch(app: AppConfig, stages: list[Stage], store: ResultsStore, progress: bool, stats: dict) -> Path:
+def _dispatch(
+    app: AppConfig,
+    stages: list[Stage],
+    store: ResultsStore,
+    ex,
+    progress: bool,
+    stats: dict,
+    state: dict,
+) -> None:
     index_of = {key: i for i, key in enumerate(s.key for st in stages for s in st.specs)}
     n_total = len(index_of)
-    status = store.status()
-    n_done = int(np.sum(status == STATUS_DONE))
+    status, _ = store.status()
+    n_done = int(np.isin(status, FINISHED).sum())
+    state["stored"] = n_done
     if n_done:
         log.info("resuming %s: %d of %d runs already done", store.path, n_done, n_total)
-    failures = []
-    write_time = 0.0
-    with (
-        executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex,
-        tqdm(
-            total=n_total,
-            initial=n_done,
-            desc=app.sweep.name if app.sweep else "identify",
-            unit="run",
-            disable=not progress,
-            file=sys.stderr,
-            dynamic_ncols=True,
-        ) as bar,
-    ):
-        if getattr(ex, "dashboard_link", None):
+    with tqdm(
+        total=n_total,
+        initial=n_done,
+        desc=app.sweep.name if app.sweep else "identify",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    ) as bar:
+        if getattr(ex, "dashboard_link", None) and progress:
             print(f"Dask dashboard: {ex.dashboard_link}", flush=True)
+        service = RunService(store, ex, bar)
         start = time.perf_counter()  # from dispatch: the cluster's start-up is not the sweep's work
         for stage in stages:
             specs = stage.specs
-            todo_idx = [index_of[s.key] for s in specs if status[index_of[s.key]] != STATUS_DONE]
-            if not todo_idx:
+            todo = [index_of[s.key] for s in specs if status[index_of[s.key]] not in FINISHED]
+            if not todo:
                 continue
             if stage.study.kind == "ranges" and stage.number > 1:
                 lower, upper = _stage_bounds(store.path, app, stage)
                 specs = _study_stage(app, stage.study, stage.number, (lower, upper)).specs
             specs = _with_init(store.path, specs)
             by_index = {index_of[s.key]: s for s in specs}
-            for batch in ex.map_batches(run_one, [(i, by_index[i]) for i in todo_idx]):
-                for index, _, err in batch:
-                    if err is not None:
-                        failures.append((by_index[index].key, err))
-                        log.error("run %s failed: %r", by_index[index].key, err)
-                t0 = time.perf_counter()
-                store.write_runs([(index, result) for index, result, err in batch if err is None])
-                write_time += time.perf_counter() - t0
-                bar.update(len(batch))
-        elapsed = time.perf_counter() - start  # before the cluster's shutdown
-    stats.update(runs=n_total - n_done, elapsed=elapsed, write_time=write_time)
-    log.info(
-        "%d runs in %.1f s (%.1f %% of it writing the store)",
-        n_total - n_done,
-        elapsed,
-        100 * write_time / max(elapsed, 1e-9),
+            service.run([(i, by_index[i]) for i in todo])
+            state["stored"] = n_done + service.runs
+        elapsed = time.perf_counter() - start
+    t = time.perf_counter()
+    if service.tasks:
+        store.set_attrs(history=f"{store.attrs['history']}\n{_now()} {_command()}: {service.runs} runs")
+    if service.tasks or not (store.path / ".zmetadata").exists():
+        store.finish()
+    stats.update(
+        runs=service.runs,
+        tasks=service.tasks,
+        block=store.block,
+        workers=ex.n_workers,
+        elapsed=elapsed,
+        run_time=service.run_time,
+        write_time=service.write_time,
+        write_share=service.write_share(),
+        diverged=list(service.diverged),
+        finish_seconds=time.perf_counter() - t,
     )
-    if failures:
+    diverged = ""
+    if service.diverged:
+        shown = ", ".join(service.diverged[:3]) + (", ..." if len(service.diverged) > 3 else "")
+        diverged = f"; {len(service.diverged)} diverged (non-finite best cost): {shown}"
+    log.info(
+        "%d runs in %.1f s (%.1f %% of it writing the store)%s",
+        service.runs,
+        elapsed,
+        100 * service.write_share(),
+        diverged,
+    )
+    if service.failures:
+        key, msg = service.failures[0]
         raise RuntimeError(
-            f"{len(failures)} of {n_total} runs failed (first: {failures[0][0]}: "
-            f"{failures[0][1]!r}); rerun the same command to retry them"
+            f"{len(service.failures)} of {n_total} runs failed (first: {key}: {msg}); "
+            "rerun the same command to retry them"
         )
-    return store.path
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")

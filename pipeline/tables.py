@@ -203,9 +203,10 @@ PAPER_TABLE5 = pd.DataFrame(
 PAPER_BOUCWEN = {"low": {"low": 11.17, "high": 41.10}, "two_step": {"low": 20.0, "high": 11.12}}
 
 
-def fit_name(run_key: str) -> str:
-    """The fit a run belongs to, from its key ``study/fit/seed=NNNN``."""
-    return run_key.split("/")[1]
+def fit_names(ds: xr.Dataset) -> np.ndarray:
+    """The fit each run belongs to: the store's ``fit`` coordinate (never parsed from the run key,
+    since fit and experiment names may hold ``/``)."""
+    return np.asarray(ds["fit"].values).astype(str)
 
 
 def output_variances(ds: xr.Dataset) -> dict[str, float]:
@@ -224,7 +225,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
     output variances are given (RMSE = sqrt(MSE / 100 var(y)), eq. 8 inverted), and the spread of the
     parameters and of the MSEs across seeds."""
     sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
+    fits = fit_names(sub)
     labels = [str(e) for e in ds["experiment"].values]
     rows = []
     for fit in dict.fromkeys(fits):

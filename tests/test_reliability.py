@@ -37,7 +37,7 @@ def test_a_second_writer_is_refused_and_the_store_kept(tmp_path):
     app = app_for(["+sweep=noise", "cluster=sync", *TINY], tmp_path)
     path = run(app, progress=False)
     before = xr.open_zarr(path, consolidated=False).load()
-    with writer_lock(path), pytest.raises(StoreError, match=rf"being written by pid {os.getpid()}"):
+    with writer_lock(path), pytest.raises(StoreError, match=rf"being written by pid {os.getpid()} on "):
         run(app, progress=False)
     xr.testing.assert_identical(before, xr.open_zarr(path, consolidated=False).load())
 

@@ -105,7 +105,7 @@ def test_rerun_computes_nothing_and_foreign_store_is_refused(tmp_path):
     run(app, progress=False)  # everything done: nothing recomputed, wall_time untouched
     xr.testing.assert_identical(before, xr.open_zarr(path, consolidated=False).load())
     other = app_for(["+sweep=noise", "cluster=sync", *TINY, "sweep.seeds=3"], tmp_path)
-    with pytest.raises(StoreError, match="different sweep"):
+    with pytest.raises(StoreError, match=r"sweep\.studies\.noise\.seeds = 2 there, 3 now"):
         run(other, progress=False)
     xr.testing.assert_identical(before, xr.open_zarr(path, consolidated=False).load())
 

@@ -3,3 +3,5 @@ kind: address
 n_workers: null
 threads_per_worker: 1
 address: ???
+# seconds to wait for the first worker to join
+worker_timeout: 60

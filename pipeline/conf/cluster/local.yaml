@@ -3,3 +3,5 @@ kind: local
 n_workers: 2
 threads_per_worker: 1
 address: null
+# seconds to wait for the first worker to join
+worker_timeout: 60

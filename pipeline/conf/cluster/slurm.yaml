@@ -8,3 +8,5 @@ account: null
 memory: 2GiB
 walltime: "01:00:00"
 job_extra_directives: []
+# seconds to wait for the first worker (a batch queue may take a while)
+worker_timeout: 600
