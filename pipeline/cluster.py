@@ -231,6 +231,11 @@ def executor(
         if cfg.kind == "local":
             # numba and BLAS each think they own the machine: one thread per worker process
             os.environ.setdefault("OMP_NUM_THREADS", "1")
+            # a worker killed at Ctrl-C leaves a semaphore that multiprocessing's resource tracker
+            # then removes, with a warning that is no use to anyone
+            os.environ["PYTHONWARNINGS"] = ",".join(
+                filter(None, [os.environ.get("PYTHONWARNINGS"), "ignore:resource_tracker:UserWarning"])
+            )
             with _sigint_ignored():
                 cluster = LocalCluster(
                     n_workers=cfg.n_workers,

@@ -16,6 +16,7 @@ with the plan's; the cluster is started and must have a worker; only then is the
 and the store created or, on resume, verified block by block.
 """
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -721,7 +722,6 @@ def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> 
         check_identity(path, ident)
     check_not_busy(path)
     stats["plan_seconds"] = time.perf_counter() - t0
-    progress_state = {"stored": 0, "total": len(keys)}
     try:
         t1 = time.perf_counter()
         with executor(app.cluster, sorted({s.model for st in stages for s in st.specs})) as ex:
@@ -731,11 +731,15 @@ def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> 
                 t2 = time.perf_counter()
                 store = open_or_create(path, store_plan, ident, len(keys) / len(stages), ex.n_workers)
                 stats["open_seconds"] = time.perf_counter() - t2
-                _dispatch(app, stages, store, ex, progress, stats, progress_state)
+                _dispatch(app, stages, store, ex, progress, stats)
     except KeyboardInterrupt:
+        stored = 0
+        if path.exists():  # read back: blocks running at Ctrl-C may have been stored since
+            with contextlib.suppress(Exception):
+                stored = int(np.isin(ResultsStore(path, mode="r").status()[0], FINISHED).sum())
         raise SweepInterrupted(
-            f"interrupted: {progress_state['stored']} of {progress_state['total']} runs are stored in "
-            f"{path}; rerun the same command to resume"
+            f"interrupted: {stored} of {len(keys)} runs are stored in {path}; rerun the same command "
+            "to resume"
         ) from None
     return path
 
@@ -747,13 +751,11 @@ def _dispatch(
     ex,
     progress: bool,
     stats: dict,
-    state: dict,
 ) -> None:
     index_of = {key: i for i, key in enumerate(s.key for st in stages for s in st.specs)}
     n_total = len(index_of)
     status, _ = store.status()
     n_done = int(np.isin(status, FINISHED).sum())
-    state["stored"] = n_done
     if n_done:
         log.info("resuming %s: %d of %d runs already done", store.path, n_done, n_total)
     with tqdm(
@@ -780,7 +782,6 @@ def _dispatch(
             specs = _with_init(store.path, specs)
             by_index = {index_of[s.key]: s for s in specs}
             service.run([(i, by_index[i]) for i in todo])
-            state["stored"] = n_done + service.runs
         elapsed = time.perf_counter() - start
     t = time.perf_counter()
     if service.tasks:

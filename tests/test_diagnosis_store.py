@@ -1,0 +1,52 @@
+"""The diagnosis's store: its identity covers the held-out label and every diagnosis setting."""
+
+import pytest
+
+from pipeline.config import compose_app
+from pipeline.data import save
+from pipeline.diagnose.blind import make_blind_datasets
+from pipeline.diagnosis_sweep import run_diagnose
+from pipeline.store import StoreError
+
+from .test_store import snapshot
+
+TINY = [
+    "cluster=sync",
+    "model=linear",
+    "diagnose.seeds=1",
+    "diagnose.generations=8",
+    "diagnose.refit_generations=6",
+    "diagnose.where_generations=4",
+    "diagnose.candidates=[cubic_stiffness]",
+    "de.pop_size=10",
+]
+
+
+@pytest.fixture(scope="module")
+def diagnosed(tmp_path_factory):
+    """A finished tiny diagnosis: its data file and its output folder."""
+    tmp = tmp_path_factory.mktemp("diagnosed")
+    datasets, _ = make_blind_datasets(
+        1, seed=5, n_samples=300, candidates=["cubic_stiffness"], none_fraction=0.0
+    )
+    data = tmp / "data.nc"
+    save(datasets[0], data)
+    out = tmp / "out"
+    run_diagnose(compose_app(["+sweep=diagnose", f"data.path={data}", "diagnose.heldout=high", *TINY], out))
+    return data, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [("diagnose.heldout=low", "diagnose.heldout"), ("diagnose.top_k=2", "diagnose.top_k")],
+)
+def test_a_diagnosis_resumed_with_other_settings_is_refused_before_any_fit(diagnosed, override, key):
+    data, out = diagnosed
+    before = snapshot(out)
+    other = compose_app(
+        ["+sweep=diagnose", f"data.path={data}", "diagnose.heldout=high", *TINY, override], out
+    )
+    with pytest.raises(StoreError, match=rf"{key.replace('.', '[.]')} = "):
+        run_diagnose(other)
+    assert snapshot(out) == before
