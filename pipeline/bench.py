@@ -540,8 +540,9 @@ def section_memory(ctx: Context) -> None:
 def _sweep_once(n_workers: int, overrides: list[str]) -> dict:
     """One noise sweep into a fresh folder on a LocalCluster of ``n_workers``; its timing stats.
 
-    The time counted is from dispatch to the last run stored (cluster start-up excluded, the
-    per-worker kernel warm-up included), and of it the time the driver spent writing the store.
+    The time counted is from dispatch to the last block stored (cluster start-up and the per-worker
+    kernel warm-up excluded); the write share is the workers' time writing the store over their
+    time running and writing (each worker writes its own blocks).
     """
     import tempfile
 
@@ -551,17 +552,23 @@ def _sweep_once(n_workers: int, overrides: list[str]) -> dict:
     with tempfile.TemporaryDirectory() as out:
         app = compose_app([*overrides, "cluster=local", f"cluster.n_workers={n_workers}"], Path(out))
         stats: dict = {}
-        run_sweep(app, progress=False, stats=stats)
+        t0 = time.perf_counter()
+        path = run_sweep(app, progress=False, stats=stats)
+        stats["wall"] = time.perf_counter() - t0
+        from pipeline.store import count_files
+
+        stats["files"] = count_files(path)
     return stats
 
 
 def section_sweep(ctx: Context) -> None:
     seeds = 5 if ctx.quick else 20
-    overrides = ["+sweep=noise", f"sweep.seeds={seeds}", "sweep.studies.noise.levels=[1,10,40,100]"]
+    overrides = ["+sweep=noise", f"sweep.seeds={seeds}"]
+    n_runs = 8 * seeds
     rounds = 1 if ctx.quick else 2
     line(
         "noise sweep",
-        f"{4 * seeds} runs",
+        f"{n_runs} runs",
         "(N = 2500, population 30, 200 generations), 1 and 2 workers alternated",
     )
     one, two = [], []
@@ -570,18 +577,29 @@ def section_sweep(ctx: Context) -> None:
         two.append(_sweep_once(2, overrides))
     for label, res in (("1 worker", one), ("2 workers", two)):
         rate = np.median([r["runs"] / r["elapsed"] for r in res])
-        share = np.median([r["write_time"] / r["elapsed"] for r in res])
+        share = np.median([r["write_share"] for r in res])
         line(
             f"throughput, {label}",
             f"{rate:.1f} runs/s",
-            f"store writes {100 * share:.1f} % of the sweep time",
+            f"blocks of {res[0]['block']} runs, {res[0]['tasks']} tasks; store writes {100 * share:.1f} % "
+            "of the workers' time (target < 5 %)",
         )
     speedup = np.median(
         [(b["runs"] / b["elapsed"]) / (a["runs"] / a["elapsed"]) for a, b in zip(one, two, strict=True)]
     )
-    line("speed-up, 2 workers over 1 (per round, median)", f"{speedup:.2f} x", "(target >= 1.8 x)")
+    line("speed-up, 2 workers over 1 (per round, median)", f"{speedup:.2f} x", "(target >= 1.85 x)")
     per_run = np.median([r["write_time"] / r["runs"] * 1e3 for r in one + two])
-    line("store write per run (driver)", f"{per_run:.1f} ms")
+    per_run_de = np.median([r["run_time"] / r["runs"] * 1e3 for r in one + two])
+    line("one run on a worker / its store write", f"{per_run_de:.1f} ms / {per_run:.2f} ms")
+    overhead = np.median([r["wall"] - r["elapsed"] for r in two])
+    line(
+        "per-sweep overhead, 2 workers",
+        f"{overhead:.1f} s",
+        f"(cluster start {np.median([r['cluster_seconds'] for r in two]):.1f} s, template "
+        f"{np.median([r['open_seconds'] for r in two]):.2f} s, consolidation "
+        f"{np.median([r['finish_seconds'] for r in two]):.2f} s)",
+    )
+    line("files in the store", f"{two[0]['files']}", f"for {n_runs} runs")
 
 
 SECTIONS: dict[str, Callable[[Context], None]] = {

@@ -92,7 +92,7 @@ RUN_COORDS: dict[str, RunCoord] = {
     "de_pop_size": RunCoord("int64", "DE population size", "1", "de.pop_size"),
     "wall_time": RunCoord("float64", "wall time of the run", "s"),
     "n_evals": RunCoord("int64", "cost evaluations of the run", "1"),
-    "digest": RunCoord("U", "BLAKE2b digest of the run's stored values (integrity check on resume)"),
+    "digest": RunCoord("U", "CRC-32 of the run's stored values (integrity check on resume)"),
     "status": RunCoord("U", "run status: pending, done or diverged"),
 }
 

@@ -16,18 +16,18 @@ resume. The tasks of one stage own disjoint chunks; a chunk holding the end of o
 start of the next is written by the second stage only after the first is complete (the workers
 must share a filesystem with the driver: a LocalCluster, or SLURM/PBS on a shared filesystem).
 
-Integrity. With its status each run stores a BLAKE2b digest of its stored values; on resume every
+Integrity. With its status each run stores a CRC-32 digest of its stored values; on resume every
 finished block is read back and checked (:meth:`ResultsStore.verify`): a chunk that is missing,
 empty, unreadable or altered marks its runs pending again, naming the file. The metadata is
 consolidated once a sweep ends (:meth:`ResultsStore.finish`).
 """
 
 import contextlib
-import hashlib
 import json
 import os
 import platform
 import shutil
+import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,17 +51,17 @@ from pipeline.schema import (
 
 STORE_FORMAT = "pipeline-results/2"
 ZARR_FORMAT = 2
-#: bytes of a run's digest (16 hex characters)
-DIGEST_BYTES = 8
 #: fixed dtypes of the coordinates a worker writes
 WORKER_DTYPES = {
     "wall_time": "float64",
     "n_evals": "int64",
-    "digest": f"<U{2 * DIGEST_BYTES}",
+    "digest": "<U8",
     "status": f"<U{max(len(STATUS_PENDING), len(STATUS_DONE), len(STATUS_DIVERGED))}",
 }
-#: fast, lossless; readable by every zarr-python
-COMPRESSOR = numcodecs.Blosc(cname="lz4", clevel=5, shuffle=numcodecs.Blosc.SHUFFLE)
+#: lossless and readable by every zarr-python. Zstandard's window finds the vectors DE copies from
+#: generation to generation: populations shrink to about a quarter (Blosc-LZ4 with shuffle: a half)
+#: at the same encoding speed
+COMPRESSOR = numcodecs.Zstd(level=1)
 CONSOLIDATED = ".zmetadata"
 
 
@@ -186,12 +186,13 @@ def digest_names(layout: Layout) -> list[str]:
 
 
 def run_digest(rows: dict[str, np.ndarray], names: Sequence[str]) -> str:
-    """BLAKE2b of one run's values of ``names``, in the store's dtypes."""
-    h = hashlib.blake2b(digest_size=DIGEST_BYTES)
+    """CRC-32 of one run's values of ``names``, in the store's dtypes (8 hex characters): it finds
+    accidental damage (a lost, truncated or rewritten chunk), at about 1.5 GB/s."""
+    crc = 0
     for name in names:
-        h.update(name.encode())
-        h.update(np.ascontiguousarray(rows[name]).tobytes())
-    return h.hexdigest()
+        crc = zlib.crc32(name.encode(), crc)
+        crc = zlib.crc32(np.ascontiguousarray(rows[name]).data, crc)
+    return f"{crc:08x}"
 
 
 def chunk_file(name: str, ndim: int, block: int) -> str:
@@ -218,20 +219,19 @@ class BlockWrite:
     write_seconds: float
 
 
-def _row(layout: Layout, name: str, dims: tuple[str, ...], run) -> np.ndarray:
-    """Run ``run``'s values of ``name`` laid out as one row of the store's array: a model with
+def _row(layout: Layout, dims: tuple[str, ...], values: np.ndarray, params: tuple[str, ...]) -> np.ndarray:
+    """One run's ``values`` of a variable laid out as a row of the store's array: a model with
     fewer parameters, or a smaller population or history, than the store's leaves NaN in the rest.
-    Plain numpy: xarray's reindex and pad deep-copy attributes and cost more than the write."""
-    var = run[name]
-    values = np.asarray(var.values[0], dtype="float64")
+    Plain numpy: xarray's indexing, reindex and pad cost more than the write."""
+    values = np.asarray(values, dtype="float64")
     shape = layout.shape(dims, 1)[1:]
-    if values.shape == shape and ("param" not in dims or tuple(run["param"].values) == layout.params):
+    if values.shape == shape and ("param" not in dims or params == layout.params):
         return values
     full = np.full(shape, np.nan)
     index = []
     for axis, dim in enumerate(dims[1:]):
         if dim == "param":
-            index.append([layout.params.index(str(p)) for p in run["param"].values])
+            index.append([layout.params.index(p) for p in params])
         else:
             index.append(np.arange(values.shape[axis]))
     full[np.ix_(*index)] = values
@@ -264,19 +264,21 @@ def write_block(layout: Layout, rows: Sequence[int], runs: Sequence[Any]) -> Blo
     for i, run in enumerate(runs):
         if run is None:
             continue
+        variables = run.variables  # not run[name]: building DataArrays costs more than the write
+        params = tuple(str(p) for p in variables["param"].values)
         for name, dims in layout.variables:
-            if name in run:
-                values[name][i] = _row(layout, name, dims, run)
-        coords["wall_time"][i] = float(run["wall_time"].values[0])
-        coords["n_evals"][i] = int(run["n_evals"].values[0])
+            if name in variables:
+                values[name][i] = _row(layout, dims, variables[name].values[0], params)
+        coords["wall_time"][i] = float(variables["wall_time"].values[0])
+        coords["n_evals"][i] = int(variables["n_evals"].values[0])
         one = {name: values[name][i] for name in names if name != "n_evals"}
         one["n_evals"] = coords["n_evals"][i : i + 1]
         coords["digest"][i] = run_digest(one, names)
-        if np.isfinite(float(run["best_cost"].values[0][-1])):  # its own last generation, not padding
+        if np.isfinite(float(variables["best_cost"].values[0][-1])):  # its own last generation
             coords["status"][i] = STATUS_DONE
         else:
             coords["status"][i] = STATUS_DIVERGED
-            diverged.append(str(run["run_key"].values[0]))
+            diverged.append(str(variables["run_key"].values[0]))
     segments = _segments(rows)
     with _writing():
         group = zarr.open_group(layout.path, mode="r+", zarr_format=ZARR_FORMAT)
