@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+import zarr
 
 from pipeline.schema import FINISHED, RUN_COORDS
 
@@ -61,8 +62,12 @@ def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
     """
     path = store_path(path)
     # consolidated once a sweep has ended; a store being written is read array by array
-    ds = xr.open_zarr(path, consolidated=(path / ".zmetadata").exists())
-    coords = {n: ds[n].values for n in RUN_COORDS if n in ds.variables and ds[n].dims == ("run",)}
+    consolidated = (path / ".zmetadata").exists()
+    ds = xr.open_zarr(path, consolidated=consolidated)
+    names = [n for n in RUN_COORDS if n in ds.variables and ds[n].dims == ("run",)]
+    # read straight through zarr: a dask graph per coordinate costs more than the reads
+    group = (zarr.open_consolidated if consolidated else zarr.open_group)(path, mode="r", zarr_format=2)
+    coords = {n: group[n][:] for n in names}
     ds = ds.assign_coords(
         {name: xr.Variable(("run",), values, ds[name].attrs) for name, values in coords.items()}
     )
