@@ -110,7 +110,7 @@ class StoreFitter:
             if self.path.exists():
                 check_identity(self.path, self.identity)
                 store = ResultsStore(self.path)
-                verify(store)
+                verify(store, self.ex.map)
             else:
                 self.plan.coords = spec_coords(specs, on_data=True)
                 # blocks sized for the first batch: the diagnosis decides its fits as it goes

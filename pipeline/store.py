@@ -63,6 +63,8 @@ WORKER_DTYPES = {
 #: at the same encoding speed
 COMPRESSOR = numcodecs.Zstd(level=1)
 CONSOLIDATED = ".zmetadata"
+#: runs per chunk of the planned run coordinates (a few MiB of strings): few files, quick to read
+COORD_CHUNK = 65536
 
 
 class StoreError(RuntimeError):
@@ -302,9 +304,6 @@ def _segments(rows: Sequence[int]) -> list[tuple[int, int, int]]:
     return out
 
 
-# ---------------------------------------------------------------- the store (driver)
-
-
 @dataclass(frozen=True)
 class Damage:
     """A finished block that failed verification: the file to blame and the runs to recompute."""
@@ -312,6 +311,37 @@ class Damage:
     file: str
     reason: str
     rows: tuple[int, ...]
+
+
+def verify_block(layout: Layout, block: int, rows: tuple[int, ...]) -> Damage | None:
+    """Check the finished ``rows`` of one block: every chunk of the block present and readable,
+    and every run's values matching its digest. Returns the damage found, or None."""
+    path = Path(layout.path)
+    group = zarr.open_group(path, mode="r", zarr_format=ZARR_FORMAT)
+    names = digest_names(layout)
+    lo, hi = block * layout.block, block * layout.block + layout.block
+    values = {}
+    for name in [*names, "digest", "wall_time"]:
+        array = group[name]
+        file = chunk_file(name, array.ndim, block)
+        if not (path / file).is_file():
+            return Damage(file, "missing", rows)
+        try:
+            values[name] = array[lo:hi]
+        except Exception as err:
+            return Damage(file, _reason(err), rows)
+    wrong = tuple(
+        r
+        for r in rows
+        if run_digest({n: values[n][r - lo] for n in names}, names) != values["digest"][r - lo]
+    )
+    if wrong:
+        last = lo + len(values["digest"]) - 1
+        return Damage(f"block {block} (runs {lo}-{last})", "values differ from their digest", wrong)
+    return None
+
+
+# ---------------------------------------------------------------- the store (driver)
 
 
 def _create(group, name: str, dims: tuple[str, ...], dtype: str, shape, chunks, attrs, data=None):
@@ -394,8 +424,10 @@ class ResultsStore:
             shape = tuple(sizes[d] for d in dims)
             attrs_ = {**cf_attrs(name, *kinds), **on_run}
             _create(group, name, dims, "float64", shape, (block, *shape[1:]), attrs_)
+        # planned coordinates: only the driver writes them, so they need not follow the blocks
+        chunk = (min(max(n, 1), COORD_CHUNK),)
         for name, values in coords.items():
-            _create(group, name, ("run",), values.dtype.str, (n,), (block,), cf_attrs(name), values)
+            _create(group, name, ("run",), values.dtype.str, (n,), chunk, cf_attrs(name), values)
         for name, dtype in WORKER_DTYPES.items():
             data = np.full(n, STATUS_PENDING, dtype=dtype) if name == "status" else None
             _create(group, name, ("run",), dtype, (n,), (block,), cf_attrs(name), data)
@@ -442,6 +474,10 @@ class ResultsStore:
         """Every run's status; a block whose status chunk cannot be read counts as pending (and is
         reported), so that its runs are recomputed."""
         array = self._group["status"]
+        try:
+            return array[:], []  # all blocks at once; block by block only to find a damaged one
+        except Exception:
+            pass
         out = np.full(array.shape[0], STATUS_PENDING, dtype=array.dtype)
         damage = []
         for b in range(-(-array.shape[0] // self.block)):
@@ -452,43 +488,32 @@ class ResultsStore:
                 damage.append(Damage(chunk_file("status", 1, b), _reason(err), tuple(range(lo, hi))))
         return out, damage
 
-    def verify(self, status: np.ndarray) -> list[Damage]:
+    def verify(self, status: np.ndarray, map_fn=None) -> list[Damage]:
         """Read back every block holding finished runs and check each run's digest.
 
         A chunk that is missing, empty or unreadable, or a run whose values no longer match its
         digest, is reported with the file to blame; its finished runs must be recomputed.
+
+        Parameters
+        ----------
+        status : every run's status (:meth:`status`).
+        map_fn : ``map_fn(fn, tasks)`` yielding ``(index, result, error)`` (an executor's ``map``):
+            the blocks are then verified where the runs ran, in parallel; else here, in order.
         """
         layout = self.layout()
-        names = digest_names(layout)
-        arrays = {n: self._group[n] for n in [*names, "digest", "wall_time"]}
-        finished = np.isin(status, FINISHED)
+        tasks = [
+            (layout, b, tuple(rows))
+            for b, rows in self.blocks_of(np.flatnonzero(np.isin(status, FINISHED))).items()
+        ]
+        if map_fn is None:
+            return [d for d in (verify_block(*t) for t in tasks) if d is not None]
         damage = []
-        for b, rows in self.blocks_of(np.flatnonzero(finished)).items():
-            lo, hi = b * self.block, min((b + 1) * self.block, len(status))
-            values, bad = {}, None
-            for name, array in arrays.items():
-                file = chunk_file(name, array.ndim, b)
-                if not (self.path / file).is_file():
-                    bad = Damage(file, "missing", tuple(rows))
-                    break
-                try:
-                    values[name] = array[lo:hi]
-                except Exception as err:
-                    bad = Damage(file, _reason(err), tuple(rows))
-                    break
-            if bad is None:
-                wrong = [
-                    r
-                    for r in rows
-                    if run_digest({n: values[n][r - lo] for n in names}, names) != values["digest"][r - lo]
-                ]
-                if wrong:
-                    bad = Damage(
-                        f"block {b} (runs {lo}-{hi - 1})", "values differ from their digest", tuple(wrong)
-                    )
-            if bad is not None:
-                damage.append(bad)
-        return damage
+        for _, result, err in map_fn(verify_block, tasks):
+            if err is not None:
+                raise err
+            if result is not None:
+                damage.append(result)
+        return sorted(damage, key=lambda d: d.rows)
 
     def check_template(self, expected: dict[str, np.ndarray]) -> list[str]:
         """Compare the driver's arrays (planned coordinates, axes, the dataset) with ``expected``
@@ -544,7 +569,7 @@ class ResultsStore:
                 old = array[:n0]
                 attrs = dict(array.attrs)
                 del g[name]
-                array = _create(g, name, ("run",), values.dtype.str, (n0 + n_new,), (self.block,), {})
+                array = _create(g, name, ("run",), values.dtype.str, (n0 + n_new,), array.chunks, {})
                 array.attrs.update(attrs)
                 array[:n0] = old
             array[n0:] = values

@@ -541,7 +541,7 @@ def plan_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None, 
 
 
 def open_or_create(
-    path: Path, store_plan: StorePlan, ident: dict, runs_per_stage: float, n_workers: int
+    path: Path, store_plan: StorePlan, ident: dict, runs_per_stage: float, n_workers: int, map_fn=None
 ) -> ResultsStore:
     """Create the store, or reopen it to resume: its identity checked (again: another process may
     have created it meanwhile), its template repaired, every finished block verified and any
@@ -552,14 +552,15 @@ def open_or_create(
     store = ResultsStore(path)
     for name in store.check_template(store_plan.expected()):
         log.warning("%s was damaged and has been rewritten from the plan", path / name)
-    verify(store)
+    verify(store, map_fn)
     return store
 
 
-def verify(store: ResultsStore) -> int:
-    """Mark pending every finished run whose block fails verification; return how many."""
+def verify(store: ResultsStore, map_fn=None) -> int:
+    """Mark pending every finished run whose block fails verification (on the executor's workers
+    when ``map_fn`` is its ``map``); return how many."""
     status, damage = store.status()
-    damage += store.verify(status)
+    damage += store.verify(status, map_fn)
     rows = sorted({r for d in damage for r in d.rows})
     for d in damage:
         log.warning(
@@ -729,7 +730,7 @@ def run(app: AppConfig, *, progress: bool = True, stats: dict | None = None) -> 
             path.parent.mkdir(parents=True, exist_ok=True)
             with writer_lock(path):
                 t2 = time.perf_counter()
-                store = open_or_create(path, store_plan, ident, len(keys) / len(stages), ex.n_workers)
+                store = open_or_create(path, store_plan, ident, len(keys) / len(stages), ex.n_workers, ex.map)
                 stats["open_seconds"] = time.perf_counter() - t2
                 _dispatch(app, stages, store, ex, progress, stats)
     except KeyboardInterrupt:

@@ -62,12 +62,18 @@ def test_layout_chunks_strings_and_attributes(twelve):
     n_blocks = 2
     for name in group.array_keys():
         array = group[name]
-        if array.attrs["_ARRAY_DIMENSIONS"][0] == "run":
-            assert array.chunks[0] == 6, name
-            # one file per block: the number of files does not grow with the number of runs
-            chunks = [p for p in (path / name).iterdir() if not p.name.startswith(".")]
-            assert len(chunks) == n_blocks, name
-    assert count_files(path) <= 3 * len(list(group.array_keys())) + n_blocks * 40
+        if array.attrs["_ARRAY_DIMENSIONS"][0] != "run":
+            continue
+        chunks = [p for p in (path / name).iterdir() if not p.name.startswith(".")]
+        if name in RUN_COORDS and RUN_COORDS[name].source is not None:
+            assert array.chunks[0] == 12 and len(chunks) == 1, name  # planned: written once, whole
+        else:
+            # one file per block written by its task, whatever the number of runs
+            assert array.chunks[0] == 6 and len(chunks) == n_blocks, name
+    n_arrays = len(list(group.array_keys()))
+    assert count_files(path) == 3 + 2 * n_arrays + sum(
+        len([p for p in (path / n).iterdir() if not p.name.startswith(".")]) for n in group.array_keys()
+    )
     keys = group["run_key"][:]
     assert keys.dtype == np.dtype(f"<U{max(map(len, keys))}")  # sized from the data
     assert group["status"].dtype == np.dtype("<U8")
@@ -246,6 +252,18 @@ def test_damage_is_named_by_the_report_and_recomputed_on_resume(twelve, tmp_path
     xr.testing.assert_identical(comparable(twelve / "results.zarr"), comparable(out / "results.zarr"))
     store = ResultsStore(out / "results.zarr")
     assert store.verify(store.status()[0]) == []
+
+
+def test_damage_is_found_by_the_workers_of_a_local_cluster(twelve, tmp_path, caplog):
+    out = tmp_path / "out"
+    shutil.copytree(twelve, out)
+    _chunk(out / "results.zarr", "costs", 0).write_bytes(b"")
+    stats: dict = {}
+    with caplog.at_level(logging.WARNING, logger="pipeline.sweep"):
+        run(app_for(["+sweep=noise", "cluster=local", *TWELVE], out), progress=False, stats=stats)
+    assert any("costs/0.0.0 is damaged" in r.getMessage() for r in caplog.records)
+    assert stats["runs"] == 6
+    xr.testing.assert_identical(comparable(twelve / "results.zarr"), comparable(out / "results.zarr"))
 
 
 def test_values_altered_in_place_fail_their_digest(twelve, tmp_path):
