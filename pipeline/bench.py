@@ -578,11 +578,14 @@ def section_sweep(ctx: Context) -> None:
     for label, res in (("1 worker", one), ("2 workers", two)):
         rate = np.median([r["runs"] / r["elapsed"] for r in res])
         share = np.median([r["write_share"] for r in res])
+        # busy: the share of the workers' time inside tasks; what the scheduling and the driver
+        # lose is 1 - busy, whatever the load from other processes does to the tasks themselves
+        busy = np.median([(r["run_time"] + r["write_time"]) / (r["workers"] * r["elapsed"]) for r in res])
         line(
             f"throughput, {label}",
             f"{rate:.1f} runs/s",
             f"blocks of {res[0]['block']} runs, {res[0]['tasks']} tasks; store writes {100 * share:.1f} % "
-            "of the workers' time (target < 5 %)",
+            f"of the workers' time (target < 5 %); workers busy {100 * busy:.0f} %",
         )
     speedup = np.median(
         [(b["runs"] / b["elapsed"]) / (a["runs"] / a["elapsed"]) for a, b in zip(one, two, strict=True)]

@@ -82,7 +82,8 @@ class DaskExecutor:
 
         pending = iter(enumerate(tasks))
         futures = {}
-        done = as_completed()
+        # results come back with the completion, in batches, not one request per task
+        done = as_completed(with_results=True, raise_errors=False)
 
         def submit_next() -> None:
             item = next(pending, None)
@@ -98,15 +99,15 @@ class DaskExecutor:
         try:
             for _ in range(TASKS_IN_FLIGHT_PER_WORKER * max(self.n_workers, 1)):
                 submit_next()
-            for fut in done:
+            for fut, result in done:
                 index = futures.pop(fut)
-                try:
-                    result, err = fut.result(), None
-                except Exception as exc:
-                    result, err = None, exc
+                failed = fut.status == "error"
                 fut.release()
                 submit_next()
-                yield index, result, err
+                if failed:  # raise_errors=False gives (type, exception, traceback)
+                    yield index, None, result[1] if isinstance(result, tuple) else result
+                else:
+                    yield index, result, None
         finally:  # interrupted: nothing more should start
             if futures:
                 self.client.cancel(list(futures))
