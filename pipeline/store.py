@@ -1,11 +1,12 @@
 """The Zarr results store: a template written first, then blocks of runs written by the workers.
 
-Layout. Every per-run array is chunked along ``run`` in blocks of ``B`` consecutive runs (the store's
-``block_size`` attribute) and whole along every other dim, so a store holds one file per array per
-block, however many runs it has. Strings are fixed-width (numpy ``<U``, as wide as the longest
-value: never truncated), which Zarr format 2 stores as plain arrays readable by zarr-python 2 and 3
-and by xarray without a custom codec. Zarr format 3 is not used because its string encoding is not
-yet specified and zarr-python warns that it may change.
+Layout. Every per-run array a task writes is chunked along ``run`` in blocks of ``B`` consecutive
+runs (the store's ``block_size`` attribute) and whole along every other dim, so a store holds one file
+per array per block, however many runs it has; the planned run coordinates, which only the driver
+writes, in chunks of up to :data:`COORD_CHUNK` runs. Strings are fixed-width (numpy ``<U``, as wide
+as the longest value: never truncated), which Zarr format 2 stores as plain arrays readable by
+zarr-python 2 and 3 and by xarray without a custom codec. Zarr format 3 is not used because its
+string encoding is not yet specified and zarr-python warns that it may change.
 
 Who writes what. The driver writes the template once, before any run is dispatched: every array's
 metadata, the planned run coordinates, the axes, the dataset of a data sweep, and ``status``

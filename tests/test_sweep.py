@@ -90,6 +90,21 @@ def test_every_stored_best_cost_recomputes_from_stored_data(tmp_path):
         # the stored best is the minimum of the stored final costs, and is member of the population
         assert float(r.best_cost[-1]) == float(r.final_costs.min())
         np.testing.assert_array_equal(r.population.isel(generation=-1).values, r.final_population.values)
+        # every stored cost of every member, and the population's best per generation
+        costs = r.costs.values
+        for g in (0, r.sizes["generation"] - 1):
+            pop = r.population.isel(generation=g).values
+            own = model.cost(pop, r.input.values, r.reference.values, dt, substeps=substeps)
+            np.testing.assert_allclose(
+                costs[g], own + penalty(pop, r.lower.values, r.upper.values), rtol=1e-10
+            )
+        np.testing.assert_array_equal(r.best_cost.values, np.minimum.accumulate(costs.min(axis=1)))
+        # the noise-free response is the true system's, and the clean MSE is the final best's against it
+        truth = r.true_params.values
+        np.testing.assert_allclose(r.clean.values, model.simulate(truth, r.input.values, dt), rtol=1e-12)
+        final = r.best_params.isel(generation=-1).values
+        clean_mse = float(model.cost(final, r.input.values, r.clean.values, dt, substeps=substeps))
+        np.testing.assert_allclose(float(r.mse_clean), clean_mse, rtol=1e-10)
 
 
 def test_store_is_the_same_on_sync_and_on_two_local_workers(tmp_path):
