@@ -436,8 +436,10 @@ def dataset_extra(dataset: xr.Dataset) -> dict[str, tuple[tuple[str, ...], np.nd
 
 #: tasks per worker a sweep is cut into at least, so that no worker idles long at the end
 TASKS_PER_WORKER = 8
-#: runs per block once each worker still gets two tasks: at most one file per 50 runs per array
+#: runs per block once each worker still gets four tasks: at most one file per 50 runs per array
 MIN_BLOCK = 50
+#: tasks per worker below which blocks are not grown to :data:`MIN_BLOCK` runs
+MIN_TASKS_PER_WORKER = 4
 #: the largest uncompressed chunk of any array (memory of a task, granularity of reading)
 MAX_CHUNK_BYTES = 32 * 2**20
 
@@ -445,13 +447,13 @@ MAX_CHUNK_BYTES = 32 * 2**20
 def block_size(runs_per_stage: float, n_workers: int, row_bytes: int) -> int:
     """Runs per block (one task, one chunk along ``run``).
 
-    ``B = min(cap, max(ceil(R / (8 W)), min(50, ceil(R / (2 W)))))`` for ``R`` runs per stage and
+    ``B = min(cap, max(ceil(R / (8 W)), min(50, ceil(R / (4 W)))))`` for ``R`` runs per stage and
     ``W`` workers: at least 8 tasks per worker for load balance, but at least 50 runs per block as
-    long as every worker still gets two tasks; ``cap`` keeps the largest chunk within 32 MiB.
+    long as every worker still gets four tasks; ``cap`` keeps the largest chunk within 32 MiB.
     """
     w = max(1, n_workers)
     balance = math.ceil(runs_per_stage / (TASKS_PER_WORKER * w))
-    floor = min(MIN_BLOCK, math.ceil(runs_per_stage / (2 * w)))
+    floor = min(MIN_BLOCK, math.ceil(runs_per_stage / (MIN_TASKS_PER_WORKER * w)))
     cap = max(1, MAX_CHUNK_BYTES // max(row_bytes, 1))
     return max(1, min(cap, max(balance, floor)))
 

@@ -25,7 +25,7 @@ from pipeline.sweep import block_size, run, verify
 
 from .test_sweep import REPO, TINY, app_for, comparable
 
-#: 12 runs: on one worker, blocks of 6 runs (two blocks)
+#: 12 runs: on one worker, blocks of 3 runs (four blocks)
 TWELVE = [*TINY, "sweep.seeds=4"]
 
 
@@ -40,7 +40,7 @@ def snapshot(folder: Path, skip: tuple[str, ...] = ()) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def twelve(tmp_path_factory) -> Path:
-    """A finished 12-run noise sweep (two blocks), to copy and damage."""
+    """A finished 12-run noise sweep (four blocks of 3), to copy and damage."""
     out = tmp_path_factory.mktemp("twelve")
     run(app_for(["+sweep=noise", "cluster=sync", *TWELVE], out), progress=False)
     return out
@@ -51,15 +51,16 @@ def test_block_size_rule():
     assert block_size(1000, 2, population_row) == 63  # 8 tasks per worker
     assert block_size(10_000, 2, population_row) == (32 * 2**20) // population_row  # 32 MiB chunks
     assert block_size(1_000_000, 3200, population_row) == 50  # at least 50 runs per file
-    assert block_size(80, 2, population_row) == 20  # two tasks per worker
+    assert block_size(400, 2, population_row) == 50  # four tasks per worker of 50 runs
+    assert block_size(80, 2, population_row) == 10  # four tasks per worker
     assert block_size(4, 2, population_row) == 1
 
 
 def test_layout_chunks_strings_and_attributes(twelve):
     path = twelve / "results.zarr"
     group = zarr.open_group(path, mode="r")  # zarr's public API reads it as a plain Zarr v2 group
-    assert group.attrs["block_size"] == 6 and group.metadata.zarr_format == 2
-    n_blocks = 2
+    assert group.attrs["block_size"] == 3 and group.metadata.zarr_format == 2
+    n_blocks = 4
     for name in group.array_keys():
         array = group[name]
         if array.attrs["_ARRAY_DIMENSIONS"][0] != "run":
@@ -69,7 +70,7 @@ def test_layout_chunks_strings_and_attributes(twelve):
             assert array.chunks[0] == 12 and len(chunks) == 1, name  # planned: written once, whole
         else:
             # one file per block written by its task, whatever the number of runs
-            assert array.chunks[0] == 6 and len(chunks) == n_blocks, name
+            assert array.chunks[0] == 3 and len(chunks) == n_blocks, name
     n_arrays = len(list(group.array_keys()))
     assert count_files(path) == 3 + 2 * n_arrays + sum(
         len([p for p in (path / n).iterdir() if not p.name.startswith(".")]) for n in group.array_keys()
@@ -248,7 +249,7 @@ def test_damage_is_named_by_the_report_and_recomputed_on_resume(twelve, tmp_path
         stats: dict = {}
         run(app_for(["+sweep=noise", "cluster=sync", *TWELVE], out), progress=False, stats=stats)
     assert any(f"{name}/1" in r.getMessage() for r in caplog.records)
-    assert stats["runs"] == 6  # the damaged block, and only it
+    assert stats["runs"] == 3  # the damaged block, and only it
     xr.testing.assert_identical(comparable(twelve / "results.zarr"), comparable(out / "results.zarr"))
     store = ResultsStore(out / "results.zarr")
     assert store.verify(store.status()[0]) == []
@@ -262,7 +263,7 @@ def test_damage_is_found_by_the_workers_of_a_local_cluster(twelve, tmp_path, cap
     with caplog.at_level(logging.WARNING, logger="pipeline.sweep"):
         run(app_for(["+sweep=noise", "cluster=local", *TWELVE], out), progress=False, stats=stats)
     assert any("costs/0.0.0 is damaged" in r.getMessage() for r in caplog.records)
-    assert stats["runs"] == 6
+    assert stats["runs"] == 3
     xr.testing.assert_identical(comparable(twelve / "results.zarr"), comparable(out / "results.zarr"))
 
 
