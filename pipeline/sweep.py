@@ -586,11 +586,15 @@ class BlockOutcome:
     failures: tuple[tuple[str, str], ...]
     run_seconds: float
     write_seconds: float
+    #: wall-clock start and end of the task (``time.time()``, for timelines across processes)
+    started: float = 0.0
+    finished: float = 0.0
 
 
 def run_block(layout: Layout, rows: tuple[int, ...], specs: Sequence[RunSpec]) -> BlockOutcome:
     """The task of one block: run every spec, then write them all into their rows of the store,
     ``status`` last. A run that raises is reported and left pending; the others are stored."""
+    started = time.time()
     start = time.perf_counter()
     runs, failures = [], []
     for spec in specs:
@@ -608,6 +612,8 @@ def run_block(layout: Layout, rows: tuple[int, ...], specs: Sequence[RunSpec]) -
         failures=tuple(failures),
         run_seconds=ran - start,
         write_seconds=written.write_seconds,
+        started=started,
+        finished=time.time(),
     )
 
 
@@ -629,6 +635,8 @@ class RunService:
         self.run_time = self.write_time = 0.0
         self.diverged: list[str] = []
         self.failures: list[tuple[str, str]] = []
+        #: (rows, worker-side start, end) of every block, for timelines
+        self.timeline: list[tuple[tuple[int, ...], float, float]] = []
 
     def run(self, items: Sequence[tuple[int, RunSpec]]) -> None:
         """Run ``(row, spec)`` pairs and store them; returns once all are stored (or failed).
@@ -653,6 +661,7 @@ class RunService:
                 self.write_time += out.write_seconds
                 self.diverged += out.diverged
                 self.failures += out.failures
+                self.timeline.append((out.rows, out.started, out.finished))
                 for key, msg in out.failures:
                     log.error("run %s failed: %s", key, msg)
             if self.bar is not None:
@@ -774,6 +783,7 @@ def _dispatch(
             print(f"Dask dashboard: {ex.dashboard_link}", flush=True)
         service = RunService(store, ex, bar)
         start = time.perf_counter()  # from dispatch: the cluster's start-up is not the sweep's work
+        dispatched = time.time()
         for stage in stages:
             specs = stage.specs
             todo = [index_of[s.key] for s in specs if status[index_of[s.key]] not in FINISHED]
@@ -801,6 +811,7 @@ def _dispatch(
         write_time=service.write_time,
         write_share=service.write_share(),
         diverged=list(service.diverged),
+        timeline=[(rows[0], a - dispatched, b - dispatched) for rows, a, b in service.timeline],
         finish_seconds=time.perf_counter() - t,
     )
     diverged = ""
