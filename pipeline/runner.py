@@ -65,6 +65,8 @@ class RunSpec:
     init_from: str = ""
     #: name of the DE setting in a study that compares settings, else ""
     de_setting: str = ""
+    #: name of the fit of a ``fits`` study, else ""
+    fit: str = ""
     #: per parameter "linear" or "log" (DE's search coordinates, pipeline/search.py); empty: all linear
     scale: tuple[str, ...] = ()
     #: the module of a family outside the package ("" for the package's own), imported by a worker

@@ -171,9 +171,8 @@ def test_a_refused_sweep_into_a_busy_folder_leaves_it_byte_for_byte(finished):
     before = snapshot(finished)
     with writer_lock(finished / "results.zarr"):
         lock = (finished / "results.zarr.lock").read_bytes()
-        run = cli(
-            "sweep=noise", "sweep.studies.noise.levels=[1]", *TINY, "de.F=0.9", f"hydra.run.dir={finished}"
-        )
+        # the same settings: only the lock can refuse it
+        run = cli("sweep=noise", "sweep.studies.noise.levels=[1]", *TINY, f"hydra.run.dir={finished}")
         assert (finished / "results.zarr.lock").read_bytes() == lock
     assert run.returncode == 2 and "is being written by" in run.stderr
     assert len(run.stderr.splitlines()) == 1
@@ -188,10 +187,9 @@ def test_a_sweep_refused_by_the_store_leaves_provenance_and_log_alone(finished):
     args = ["sweep=noise", "sweep.studies.noise.levels=[1]", *TINY, "sweep.seeds=2"]
     run = cli(*args, f"hydra.run.dir={finished}")
     assert run.returncode == 2 and len(run.stderr.splitlines()) == 1, run.stderr
-    after = snapshot(finished)
-    # the lock file names its last holder (pipeline/store.py); everything else is untouched
-    after.pop("results.zarr.lock"), before.pop("results.zarr.lock")
-    assert after == before
+    assert "sweep.studies.noise.seeds = 1 there, 2 now" in run.stderr, run.stderr
+    # refused before the lock is taken: every file, the lock included, is untouched
+    assert snapshot(finished) == before
 
 
 def test_plus_sweep_and_sweep_compose_the_same_config():

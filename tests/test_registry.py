@@ -174,8 +174,8 @@ def test_data_settings_are_checked(tmp_path):
 
     for override, message in (
         ("data.input_hold=cubic", "is not one of zoh, linear, bandlimited"),
-        ("data.periods=0", "data.periods must be an integer of at least 1"),
-        ("data.warmup=-1", "data.warmup must be an integer of at least 0"),
+        ("data.periods=0", "data.periods must be >= 1; got 0"),
+        ("data.warmup=-1", "data.warmup must be >= 0; got -1"),
     ):
         with pytest.raises(ConfigError, match=message):
             compose_app([override], tmp_path)
