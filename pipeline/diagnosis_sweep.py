@@ -107,6 +107,11 @@ class StoreFitter:
                 "input_hold": self.app.data.input_hold,
                 "input_kind": self.dataset.attrs["input_kind"],
                 "output_kind": self.dataset.attrs["output_kind"],
+                **{
+                    k: self.dataset.attrs[k]
+                    for k in ("input_units", "output_units")
+                    if k in self.dataset.attrs
+                },
                 **_provenance(),
             }
             extra = (

@@ -1,21 +1,62 @@
-"""Figures (PNG) from the results store: overlays and hysteresis loops as in the paper's Figs 5-7,
-convergence with quantile bands across seeds, and parameter scatter across seeds."""
+"""Figures from the results store: overlays and hysteresis loops as in the paper's Figs 5-7 and
+10-17, convergence with quantile bands across seeds, parameter scatter across seeds, frequency
+responses named by the data's input and output kinds, and residual analysis.
 
+Every figure function returns a :class:`matplotlib.figure.Figure` built without pyplot (no backend,
+no global figure list: a notebook shows it once, a script saves it with :func:`save_figure`);
+:func:`figures` yields the figures a store supports and :func:`build_figures` writes them as PNG.
+Figures read the tables' run summary (:func:`pipeline.tables.summarize`) and the records of the few
+runs they draw.
+"""
+
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, MaxNLocator
+from scipy import signal, stats
 
-from pipeline.models import boucwen, get_model
+from pipeline.models import get_model
+from pipeline.tables import fit_labels, groups, lowest_cost, study_kinds, summarize
 
 #: seconds of record shown in time-domain overlays
 WINDOW_S = 2.0
 #: seconds of record drawn in hysteresis loops: longer records only overdraw the same loops
 LOOP_WINDOW_S = 4.0
+#: SI units of each signal kind, for simulated records (which are in SI by construction)
+KIND_UNITS = {
+    "force": "N",
+    "displacement": "m",
+    "velocity": "m/s",
+    "acceleration": "m/s^2",
+    "base_acceleration": "m/s^2",
+}
+#: the frequency-response function of an (input kind, output kind) pair
+FRF_NAMES = {
+    ("force", "displacement"): "receptance",
+    ("force", "velocity"): "mobility",
+    ("force", "acceleration"): "accelerance",
+    ("base_acceleration", "acceleration"): "transmissibility",
+    ("displacement", "force"): "dynamic stiffness",
+    ("velocity", "force"): "mechanical impedance",
+    ("acceleration", "force"): "apparent mass",
+}
+#: SI units of the parameters of the force-driven simulated models (paper eq. 11 and the linear
+#: oscillator): z is a force, so alpha and beta are per metre per newton
+PARAM_UNITS = {"m": "kg", "c": "N s/m", "k": "N/m", "A": "N/m", "alpha": "1/(m N)", "beta": "1/(m N)"}
+#: styles that tell a reference from a fit in black and white: a broad pale band under a thin line
+REFERENCE_STYLE = {"color": "0.55", "lw": 2.6, "alpha": 0.6, "solid_capstyle": "round"}
+FIT_STYLE = {"color": "tab:red", "lw": 1.0, "ls": "--"}
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG at ``path`` (folders created) and return the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    return path
 
 
 def boucwen_states(params: np.ndarray, u: np.ndarray, dt: float, substeps: int = 1) -> np.ndarray:
@@ -43,279 +84,497 @@ def boucwen_states(params: np.ndarray, u: np.ndarray, dt: float, substeps: int =
     return out
 
 
-def _final_best(ds: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
-    fin = ds[["best_params", "best_cost"]].isel(generation=-1).load()
-    return fin.best_params.values, fin.best_cost.values
+def signal_kinds(ds: xr.Dataset) -> tuple[str, str]:
+    """The (input, output) kinds of the store's records: the dataset's, or its model's."""
+    if "input_kind" in ds.attrs:
+        return str(ds.attrs["input_kind"]), str(ds.attrs["output_kind"])
+    model = get_model(str(ds.attrs["model"]))
+    return model.input_kind, model.output_kind
+
+
+def signal_units(ds: xr.Dataset, which: str) -> str:
+    """Units of the store's ``which`` ("input" or "output") records: as the store records them
+    (variable ``units``, or the dataset's ``input_units``/``output_units``), SI for simulated
+    records, else "units not recorded"."""
+    for var in (f"data_{which}", which):
+        if var in ds and ds[var].attrs.get("units"):
+            return str(ds[var].attrs["units"])
+    if ds.attrs.get(f"{which}_units"):
+        return str(ds.attrs[f"{which}_units"])
+    if "data_output" not in ds:
+        return KIND_UNITS[signal_kinds(ds)[0 if which == "input" else 1]]
+    return "units not recorded"
+
+
+def signal_label(ds: xr.Dataset, which: str) -> str:
+    """An axis label such as ``displacement (m)``."""
+    kind = signal_kinds(ds)[0 if which == "input" else 1].replace("_", " ")
+    return f"{kind} ({signal_units(ds, which)})"
+
+
+def _param_label(ds: xr.Dataset, p: str) -> str:
+    simulated = "data_output" not in ds and signal_kinds(ds)[0] == "force"
+    unit = PARAM_UNITS.get(p) if simulated and str(ds.attrs.get("model")) in ("boucwen", "linear") else None
+    return f"{p} ({unit})" if unit else p
+
+
+def _group_label(group: str, g) -> str:
+    if group == "nsr":
+        return f"NSR {g:g} %"
+    return f"{group} {g:g}" if isinstance(g, int | float | np.number) else str(g)
+
+
+def _window(n: int, total: int, dt: float) -> str:
+    """Which part of a record of ``total`` samples the first ``n`` are."""
+    if n >= total:
+        return f"the whole {total * dt:g} s record"
+    return f"the first {n * dt:g} s of the {total * dt:g} s record"
 
 
 def _record(ds: xr.Dataset, name: str, run: int, n: int | None = None) -> np.ndarray:
     """One run's record, read alone: indexing before ``.values`` avoids loading every run."""
-    return ds[name].isel(run=run, time=slice(0, n)).values
+    return np.asarray(ds[name].isel(run=run, time=slice(0, n)).values)
 
 
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+def _model_args(ds: xr.Dataset) -> dict:
+    return {"substeps": int(ds.attrs["substeps"]), "hold": str(ds.attrs.get("input_hold", "zoh"))}
 
 
-def overlay(ds: xr.Dataset, path: Path, title: str) -> Path:
-    """Per NSR level: the reference the fit saw against the best run's prediction (Fig. 7)."""
+def overlay(ds: xr.Dataset, title: str, *, summary: xr.Dataset | None = None) -> Figure:
+    """Per NSR level: the reference the fit saw against the best run's prediction (Fig. 7), over
+    the first :data:`WINDOW_S` seconds of the record."""
+    s = summarize(ds) if summary is None else summary
     model = get_model(ds.attrs["model"])
-    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
-    best, cost = _final_best(ds)
-    levels = np.unique(ds.nsr.values)
+    dt = float(ds.attrs["dt"])
+    levels = groups(s.nsr.values)
     n = int(min(ds.sizes["time"], round(WINDOW_S / dt)))
-    fig, axes = plt.subplots(
-        int(np.ceil(len(levels) / 2)),
-        2,
-        figsize=(11, 1.9 * np.ceil(len(levels) / 2)),
-        sharex=True,
-        squeeze=False,
-    )
+    rows = int(np.ceil(len(levels) / 2))
+    fig = Figure(figsize=(11, 0.6 + 1.9 * rows), layout="constrained")
+    axes = fig.subplots(rows, 2, sharex=True, squeeze=False)
     t = ds.time.values[:n]
-    for ax, nsr in zip(axes.T.ravel(), levels, strict=False):
-        at = np.flatnonzero((ds.nsr == nsr).values)
-        i = at[np.argmin(cost[at])]
-        u = _record(ds, "input", i, n)
-        pred = model.simulate(best[i], u, dt, substeps=substeps)
-        ax.plot(t, _record(ds, "reference", i, n), "k-", lw=0.8, label="reference")
-        ax.plot(t, pred[:n], "r--", lw=0.8, label="identified")
-        ax.set_title(f"NSR {nsr:g} %: MSE {cost[i]:.3g} %", fontsize=9)
+    for ax, (nsr, at) in zip(axes.T.ravel(), levels.items(), strict=False):
+        i = lowest_cost(s, at)
+        ax.plot(
+            t, _record(ds, "reference", at[0] if i is None else i, n), **REFERENCE_STYLE, label="reference"
+        )
+        if i is not None:
+            pred = model.simulate(
+                s.estimate.values[i], _record(ds, "input", i, n), dt, substeps=_model_args(ds)["substeps"]
+            )
+            ax.plot(t, pred[:n], **FIT_STYLE, label="identified")
+            ax.set_title(f"NSR {nsr:g} %: MSE {float(s.cost.values[i]):.3g} %", fontsize=9)
+        else:
+            ax.set_title(f"NSR {nsr:g} %: every run diverged", fontsize=9)
+        ax.set_ylabel(signal_label(ds, "output"), fontsize=8)
     for ax in axes.T.ravel()[len(levels) :]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=8, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(title)
-    return _save(fig, path)
+    fig.suptitle(f"{title}\n{_window(n, ds.sizes['time'], dt)}")
+    return fig
 
 
-def hysteresis(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
-    """Hysteretic force against displacement, reference against the best run of each group value
-    (NSR level or stage), as in Figs 5-6."""
+def hysteresis(ds: xr.Dataset, group: str, title: str, *, summary: xr.Dataset | None = None) -> Figure:
+    """Hysteretic force z against displacement x, reference against the best run of each group value
+    (NSR level or stage), over the first :data:`LOOP_WINDOW_S` seconds, as in Figs 5-6."""
+    s = summarize(ds) if summary is None else summary
     dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
-    best, cost = _final_best(ds)
-    groups = np.unique(ds[group].values)
-    ncols = min(4, len(groups))
-    nrows = int(np.ceil(len(groups) / ncols))
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(3.4 * ncols, 3 * nrows), squeeze=False, sharex=True, sharey=True
-    )
-    for ax in axes.ravel()[len(groups) :]:
+    by = groups(s[group].values)
+    ncols = min(4, len(by))
+    nrows = int(np.ceil(len(by) / ncols))
+    fig = Figure(figsize=(3.4 * ncols, 0.6 + 3 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+    for ax in axes.ravel()[len(by) :]:
         ax.axis("off")
-    for ax, g in zip(axes.ravel(), groups, strict=False):
-        at = np.flatnonzero((ds[group] == g).values)
-        i = at[np.argmin(cost[at])]
-        u = _record(ds, "input", i, round(LOOP_WINDOW_S / dt))
-        ref_states = boucwen_states(ds.true_params.isel(run=i).values, u, dt, substeps)
-        fit_states = boucwen_states(best[i], u, dt, substeps)
-        ax.plot(ref_states[:, 0], ref_states[:, 2], "k-", lw=0.6, label="reference")
-        ax.plot(fit_states[:, 0], fit_states[:, 2], "r--", lw=0.6, label="identified")
-        ax.set_title(f"{group} {g:g}", fontsize=9)
+    n = round(LOOP_WINDOW_S / dt)
+    for ax, (g, at) in zip(axes.ravel(), by.items(), strict=False):
+        i = lowest_cost(s, at)
+        ax.set_title(_group_label(group, g), fontsize=9)
+        if i is None:
+            continue
+        u = _record(ds, "input", i, n)
+        ref = boucwen_states(s.true_params.values[i], u, dt, substeps)
+        fit = boucwen_states(s.estimate.values[i], u, dt, substeps)
+        ax.plot(ref[:, 0], ref[:, 2], **REFERENCE_STYLE, label="reference")
+        ax.plot(fit[:, 0], fit[:, 2], **FIT_STYLE, label="identified")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 2))
+        ax.xaxis.set_major_locator(MaxNLocator(4))
     for ax in axes[-1]:
-        ax.set_xlabel("x (m)")
+        ax.set_xlabel("displacement x (m)")
     for ax in axes[:, 0]:
-        ax.set_ylabel("z (N)")
+        ax.set_ylabel("hysteretic force z (N)")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
+    fig.suptitle(f"{title}\n{_window(n, ds.sizes['time'], dt)}")
+    return fig
 
 
-def convergence(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
-    """Best cost per generation: median and 10-90 % band across the seeds of each group value."""
-    fig, ax = plt.subplots(figsize=(7, 4))
+def convergence(ds: xr.Dataset, group: str, title: str, *, summary: xr.Dataset | None = None) -> Figure:
+    """Best cost per generation: median across the seeds of each group value, with the 10-90 % band
+    when there are few groups (diverged runs, whose cost is not finite, left out)."""
+    s = summarize(ds) if summary is None else summary
+    fig = Figure(figsize=(7, 4), layout="constrained")
+    ax = fig.subplots()
     gen = ds.generation.values
-    bc = ds.best_cost.load().values
-    for g in np.unique(ds[group].values):
-        at = (ds[group] == g).values
-        q = np.nanquantile(np.where(np.isfinite(bc[at]), bc[at], np.nan), [0.1, 0.5, 0.9], axis=0)
-        (line,) = ax.semilogy(gen, q[1], lw=1.2, label=f"{group} {g:g}")
-        ax.fill_between(gen, q[0], q[2], color=line.get_color(), alpha=0.2)
+    bc = np.asarray(ds.best_cost.values, dtype=float)
+    bc[~np.isfinite(bc)] = np.nan
+    by = groups(s[group].values, sort=group != "de_setting")
+    bands = len(by) <= 6
+    for j, (g, at) in enumerate(by.items()):
+        if np.isnan(bc[at]).all():
+            continue
+        q = np.nanquantile(bc[at], [0.1, 0.5, 0.9], axis=0)
+        # ten colours, then the next line style: every group stays distinct
+        (line,) = ax.semilogy(
+            gen, q[1], lw=1.2, ls=("-", "--", ":")[j // 10 % 3], label=_group_label(group, g)
+        )
+        if bands:
+            ax.fill_between(gen, q[0], q[2], color=line.get_color(), alpha=0.2)
     ax.set_xlabel("generation")
-    ax.set_ylabel("best cost (MSE % + penalty)")
+    ax.set_ylabel("best cost (eq. 8 MSE %, + penalty)")
     ax.legend(fontsize=7, ncol=2)
-    ax.set_title(title)
-    return _save(fig, path)
+    ax.set_title(f"{title}\nmedian over seeds" + (", 10-90 % band" if bands else ""), fontsize=10)
+    return fig
 
 
-def scatter(ds: xr.Dataset, group: str, path: Path, title: str) -> Path:
-    """Every seed's final estimate of each parameter against the group value, reference dashed."""
-    best, _ = _final_best(ds)
-    names = [str(p) for p in ds.param.values]
-    x = ds[group].values
-    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names), 2.8), squeeze=False)
-    for j, (ax, p) in enumerate(zip(axes[0], names, strict=True)):
-        jitter = 1 + 0.04 * (np.random.default_rng(j).random(len(x)) - 0.5)  # fixed, only for legibility
-        ax.plot(x * jitter, best[:, j], ".", ms=3, alpha=0.6)
-        ax.axhline(float(ds.true_params.isel(run=0, param=j)), color="k", ls="--", lw=0.8)
+def scatter(ds: xr.Dataset, group: str, title: str, *, summary: xr.Dataset | None = None) -> Figure:
+    """Every seed's final estimate of each parameter against the group value (NSR in percent, or
+    stage), the reference as a dashed line."""
+    s = summarize(ds) if summary is None else summary
+    names = [str(p) for p in s.param.values]
+    x = np.asarray(s[group].values, dtype=float)
+    ok = np.isfinite(s.cost.values)
+    fig = Figure(figsize=(2.6 * len(names), 3.2), layout="constrained")
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    jitter = 1 + 0.04 * (np.random.default_rng(0).random(len(x)) - 0.5)  # fixed, only for legibility
+    for j, (ax, p) in enumerate(zip(axes, names, strict=True)):
+        ax.plot((x * jitter)[ok], s.estimate.values[ok, j], ".", ms=3, alpha=0.6, label="estimates")
+        ax.axhline(float(s.true_params.values[0, j]), color="k", ls="--", lw=0.8, label="reference")
         if group == "nsr" and np.all(x > 0):
             ax.set_xscale("log")
-        ax.set_title(p)
-        ax.set_xlabel(group)
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.set_ylabel(_param_label(ds, p))
+        ax.set_xlabel("NSR (%)" if group == "nsr" else group)
+    axes[0].legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
-    return _save(fig, path)
+    return fig
 
 
-def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
-    """Every figure the stored studies support."""
-    paths = []
-    for study in np.unique(ds.study.values):
-        if "mse" in ds:
-            paths += fit_figures(ds, str(study), folder)
+def residual_correlations(
+    u: np.ndarray, e: np.ndarray, *, max_lag: int = 25, confidence: float = 0.99
+) -> dict:
+    """Residual autocorrelation and input-residual cross-correlation with their confidence bounds,
+    the whiteness and independence tests of MATLAB's ``resid`` (Ljung 1999, section 16.6).
+
+    With means removed and :math:`N` samples,
+    :math:`r_e(\\tau) = \\sum_t e_t e_{t+\\tau} / \\sum_t e_t^2` for :math:`\\tau = 0 \\dots M` and
+    :math:`r_{ue}(\\tau) = \\sum_t u_t e_{t+\\tau} / \\sqrt{\\sum u_t^2 \\sum e_t^2}` for
+    :math:`\\tau = -M \\dots M` (positive lags: the input leads the residual). If the residual is
+    white, :math:`\\sqrt{N} r_e(\\tau) \\sim \\mathcal N(0, 1)` for :math:`\\tau \\ne 0`; if it is also
+    independent of the input, :math:`\\sqrt{N} r_{ue}(\\tau) \\sim \\mathcal N(0, P)` with
+    :math:`P = \\sum_{k=-M}^{M} r_e(k) r_u(k)`. The bounds are :math:`z \\sqrt{1/N}` and
+    :math:`z \\sqrt{P/N}`, :math:`z` the two-sided normal quantile of ``confidence``.
+
+    Returns
+    -------
+    dict with ``lags`` (0..M), ``auto``, ``auto_bound``, ``cross_lags`` (-M..M), ``cross``,
+    ``cross_bound`` and ``n``.
+    """
+    u = np.asarray(u, dtype=float) - np.mean(u)
+    e = np.asarray(e, dtype=float) - np.mean(e)
+    n = e.size
+    m = int(min(max_lag, n - 1))
+
+    def corr(a, b, lag):  # sum_t a_t b_{t+lag}
+        return float(a[: n - lag] @ b[lag:]) if lag >= 0 else float(a[-lag:] @ b[: n + lag])
+
+    ee, uu = float(e @ e), float(u @ u)
+    auto = np.array([corr(e, e, k) for k in range(m + 1)]) / ee
+    ru = np.array([corr(u, u, k) for k in range(m + 1)]) / uu
+    cross_lags = np.arange(-m, m + 1)
+    cross = np.array([corr(u, e, k) for k in cross_lags]) / np.sqrt(ee * uu)
+    p = max(float(auto[0] * ru[0] + 2 * auto[1:] @ ru[1:]), 0.0)
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    return {
+        "lags": np.arange(m + 1),
+        "auto": auto,
+        "auto_bound": z / np.sqrt(n),
+        "cross_lags": cross_lags,
+        "cross": cross,
+        "cross_bound": z * np.sqrt(p / n),
+        "n": n,
+    }
+
+
+def residual_figure(
+    records: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    *,
+    title: str = "",
+    max_lag: int = 25,
+    confidence: float = 0.99,
+    dt: float | None = None,
+) -> Figure:
+    """Residual analysis as MATLAB's ``resid``: per record, the residual autocorrelation (top) and the
+    input-residual cross-correlation (bottom) against lag, with their ``confidence`` bounds
+    (:func:`residual_correlations`). A model that has captured the dynamics leaves both inside.
+
+    Parameters
+    ----------
+    records : ``{label: (u, e)}``, the input and the residual (measured minus predicted output) of
+        each experiment, finite, of equal length per label.
+    title : the figure's title (say which model and fit).
+    max_lag : the largest lag, in samples.
+    confidence : of the bounds (0.99 as in ``resid``).
+    dt : sample interval in seconds; when given, the lag axis is labelled in samples and seconds.
+    """
+    fig = Figure(figsize=(3.6 * max(len(records), 1) + 0.6, 5.2), layout="constrained")
+    axes = fig.subplots(2, max(len(records), 1), squeeze=False, sharex="row", sharey="row")
+    for c, (label, (u, e)) in enumerate(records.items()):
+        top, bottom = axes[0, c], axes[1, c]
+        top.set_title(str(label), fontsize=9)
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(e))):
+            top.text(0.5, 0.5, "prediction not finite", ha="center", transform=top.transAxes)
             continue
-        sub = ds.isel(run=(ds.study == study).values)
-        is_boucwen = ds.attrs.get("model") == boucwen.MODEL.name
-        if study == "identify":
-            continue
-        if sub.stage.values.max() > 1:
-            paths.append(
-                convergence(sub, "stage", folder / f"{study}_convergence.png", f"{study}: convergence")
-            )
-            paths.append(
-                scatter(sub, "stage", folder / f"{study}_scatter.png", f"{study}: estimates per stage")
-            )
-            if is_boucwen:
-                paths.append(
-                    hysteresis(
-                        sub,
-                        "stage",
-                        folder / f"{study}_hysteresis.png",
-                        f"{study}: lowest-MSE run per stage (Figs 5-6)",
-                    )
-                )
-            continue
-        for kind in np.unique(sub.noise_kind.values):
-            k = sub.isel(run=(sub.noise_kind == kind).values)
-            stem = f"{study}_{kind}"
-            paths.append(overlay(k, folder / f"{stem}_overlay.png", f"{stem}: best run per level (Fig. 7)"))
-            paths.append(convergence(k, "nsr", folder / f"{stem}_convergence.png", f"{stem}: convergence"))
-            paths.append(scatter(k, "nsr", folder / f"{stem}_scatter.png", f"{stem}: estimates across seeds"))
-            if is_boucwen:
-                paths.append(
-                    hysteresis(k, "nsr", folder / f"{stem}_hysteresis.png", f"{stem}: hysteresis loops")
-                )
-    return paths
+        r = residual_correlations(u, e, max_lag=max_lag, confidence=confidence)
+        top.stem(r["lags"], r["auto"], basefmt="k-", markerfmt=".", linefmt="C0-")
+        top.axhspan(-r["auto_bound"], r["auto_bound"], color="tab:orange", alpha=0.25, lw=0)
+        bottom.stem(r["cross_lags"], r["cross"], basefmt="k-", markerfmt=".", linefmt="C0-")
+        bottom.axhspan(-r["cross_bound"], r["cross_bound"], color="tab:orange", alpha=0.25, lw=0)
+        outside = int(np.sum(np.abs(r["auto"][1:]) > r["auto_bound"]))
+        top.text(
+            0.98,
+            0.95,
+            f"{outside}/{r['lags'].size - 1} lags outside",
+            ha="right",
+            va="top",
+            fontsize=7,
+            transform=top.transAxes,
+        )
+        outside = int(np.sum(np.abs(r["cross"]) > r["cross_bound"]))
+        bottom.text(
+            0.98,
+            0.95,
+            f"{outside}/{r['cross'].size} lags outside",
+            ha="right",
+            va="top",
+            fontsize=7,
+            transform=bottom.transAxes,
+        )
+    lag_label = "lag (samples)" if dt is None else f"lag (samples of {dt:g} s)"
+    for ax in axes[1]:
+        ax.set_xlabel(lag_label)
+    axes[0, 0].set_ylabel("residual autocorrelation (-)")
+    axes[1, 0].set_ylabel("input-residual cross-correlation (-)")
+    fig.suptitle(
+        f"{title}\nshaded: {confidence:.0%} confidence region of a white residual independent of the input"
+    )
+    return fig
 
 
-def _fit_predictions(ds: xr.Dataset, study: str):
-    """Per fit of a study: its lowest-cost run's prediction of every experiment."""
-    from pipeline.tables import fit_name
-
-    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
-    sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
-    cost = sub.best_cost.isel(generation=-1).values
+def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> dict:
+    """Per fit of a study: its lowest-cost run's fitted-on experiments and its
+    prediction of every experiment, ``{fit: (fitted_on, {experiment: (u, y, prediction)})}``."""
+    s = summarize(ds) if summary is None else summary
+    dt = float(ds.attrs["dt"])
+    data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
+    sel = np.flatnonzero(s.study.values == study)
     out = {}
-    for fit in dict.fromkeys(fits):
-        at = np.flatnonzero(fits == fit)
-        i = at[int(np.argmin(cost[at]))]
-        model = get_model(str(sub.model.values[i]))
-        best = sub.best_params.isel(run=i, generation=-1).sel(param=list(model.param_names)).values
+    for fit, at in groups(fit_labels(s)[sel], sort=False).items():
+        i = lowest_cost(s, sel[at])
+        if i is None:
+            continue
+        model = get_model(str(s.model.values[i]))
+        best = s.estimate.isel(run=i).sel(param=list(model.param_names)).values
         preds = {}
-        for e in ds.experiment.values:
-            n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else ds.sizes["time"]
-            u = ds.data_input.sel(experiment=e).values[:n]
+        for e in data.experiment.values:
+            n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
+            u = data.data_input.sel(experiment=e).values[:n]
             preds[str(e)] = (
                 u,
-                ds.data_output.sel(experiment=e).values[:n],
-                model.simulate(best, u, dt, substeps=substeps, hold=str(ds.attrs.get("input_hold", "zoh"))),
+                data.data_output.sel(experiment=e).values[:n],
+                model.simulate(best, u, dt, **_model_args(ds)),
             )
-        out[fit] = (str(sub.fitted_on.values[i]), preds)
+        out[fit] = (str(s.fitted_on.values[i]), preds)
     return out
 
 
-def fit_figures(ds: xr.Dataset, study: str, folder: Path) -> list[Path]:
-    """For a fits study: measured against predicted output per fit and experiment, in time (a window)
-    and in frequency (the H1 estimate of input-to-output transmissibility, Welch), as Figs 10-16."""
-    from scipy import signal
+def _own(fitted_on: str, e: str) -> str:
+    return "own" if e in fitted_on.split("+") else "cross"
 
+
+def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
+    """Measured against predicted output per fit (rows) and experiment (columns), over a window of
+    :data:`WINDOW_S` seconds in the middle of each record (the strong part of a seismic-like record)."""
     fs = 1.0 / float(ds.attrs["dt"])
-    preds = _fit_predictions(ds, study)
     labels = [str(e) for e in ds.experiment.values]
-    shape = (len(preds), len(labels))
-    fig_t, ax_t = plt.subplots(*shape, figsize=(4.2 * shape[1], 2.2 * shape[0]), squeeze=False)
-    fig_f, ax_f = plt.subplots(*shape, figsize=(4.2 * shape[1], 2.4 * shape[0]), squeeze=False, sharex=True)
-    n_win = int(min(ds.sizes["time"], round(WINDOW_S * fs)))
+    fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
+    axes = fig.subplots(len(preds), len(labels), squeeze=False)
+    n_win = round(WINDOW_S * fs)
+    spans = set()
+    for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
+        for c, e in enumerate(labels):
+            _, y, p = per_exp[e]
+            mid = max(0, len(y) // 2 - n_win // 2)
+            t = np.arange(mid, min(len(y), mid + n_win)) / fs
+            axes[r, c].plot(t, y[mid : mid + n_win], **REFERENCE_STYLE, label="measured")
+            axes[r, c].plot(t, p[mid : mid + n_win], **FIT_STYLE, label="model")
+            axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
+            spans.add(f"{e}: t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of {len(y) / fs:.3g} s")
+        axes[r, 0].set_ylabel(signal_label(ds, "output"), fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(f"{title}\nwindows: " + "; ".join(sorted(spans)), fontsize=10)
+    return fig
+
+
+def frf_name(ds: xr.Dataset) -> str:
+    """The frequency-response function of the store's records, by their input and output kinds."""
+    return FRF_NAMES.get(signal_kinds(ds), "frequency response")
+
+
+def frf(ds: xr.Dataset, preds: dict, title: str) -> Figure:
+    """The H1 estimate (Welch) of the input-to-output frequency response, measured against predicted,
+    per fit and experiment (Figs 10-16), named by the records' kinds (receptance, transmissibility...)."""
+    fs = 1.0 / float(ds.attrs["dt"])
+    labels = [str(e) for e in ds.experiment.values]
+    fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.4 * len(preds)), layout="constrained")
+    axes = fig.subplots(len(preds), len(labels), squeeze=False, sharex=True)
+    out_u, in_u = signal_units(ds, "output"), signal_units(ds, "input")
+    unknown = "units not recorded"
+    unit = unknown if unknown in (out_u, in_u) else "-" if out_u == in_u else f"{out_u} / {in_u}"
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
             u, y, p = per_exp[e]
-            own = e in fitted_on.split("+")
-            t = np.arange(len(y)) / fs
-            mid = max(0, len(y) // 2 - n_win // 2)  # the strong part of a seismic-like record
-            ax_t[r, c].plot(t[mid : mid + n_win], y[mid : mid + n_win], "k-", lw=0.7, label="measured")
-            ax_t[r, c].plot(t[mid : mid + n_win], p[mid : mid + n_win], "r--", lw=0.7, label="model")
-            ax_t[r, c].set_title(f"fit {fit} on {e} ({'own' if own else 'cross'})", fontsize=8)
             nper = min(512, len(u))
             f, pxx = signal.welch(u, fs, nperseg=nper)
-            for series, style, lab in ((y, "k-", "measured"), (p, "r--", "model")):
+            for series, style, lab in ((y, REFERENCE_STYLE, "measured"), (p, FIT_STYLE, "model")):
                 if np.all(np.isfinite(series)):
                     _, pxy = signal.csd(u, series, fs, nperseg=nper)
-                    ax_f[r, c].semilogy(f, np.abs(pxy) / np.maximum(pxx, 1e-300), style, lw=0.8, label=lab)
-            ax_f[r, c].set_title(f"fit {fit} on {e} ({'own' if own else 'cross'})", fontsize=8)
-    ax_t[0, 0].legend(fontsize=7)
-    ax_f[0, 0].legend(fontsize=7)
-    for ax in ax_f[-1]:
+                    axes[r, c].semilogy(f, np.abs(pxy) / np.maximum(pxx, 1e-300), **style, label=lab)
+            axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
+        axes[r, 0].set_ylabel(f"|H1| ({unit})", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    for ax in axes[-1]:
         ax.set_xlabel("frequency (Hz)")
-        ax.set_xlim(0, min(fs / 2, 60.0) if ds.attrs.get("input_kind") == "base_acceleration" else fs / 2)
-    for ax in ax_t[-1]:
-        ax.set_xlabel("time (s)")
-    fig_t.suptitle(f"{study}: measured and predicted output")
-    fig_f.suptitle(f"{study}: transmissibility |H1| measured and predicted")
-    fig_t.tight_layout()
-    fig_f.tight_layout()
-    paths = [
-        _save(fig_t, folder / f"{study}_overlay.png"),
-        _save(fig_f, folder / f"{study}_transmissibility.png"),
-    ]
-    if any(str(m) == "valve_boucwen" for m in ds.model.values[(ds.study == study).values]):
-        paths.append(valve_loops(ds, study, folder / f"{study}_hysteresis.png"))
-    return paths
+        ax.set_xlim(0, min(fs / 2, 60.0) if signal_kinds(ds)[0] == "base_acceleration" else fs / 2)
+    fig.suptitle(f"{title}: {frf_name(ds)} |H1| measured and predicted")
+    return fig
 
 
-def valve_loops(ds: xr.Dataset, study: str, path: Path) -> Path:
+def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str) -> Figure:
+    """:func:`residual_figure` of one fit's lowest-cost run on every experiment."""
+    fitted_on, per_exp = preds[fit]
+    records = {f"{e} ({_own(fitted_on, e)})": (u, y - p) for e, (u, y, p) in per_exp.items()}
+    return residual_figure(
+        records, title=f"{title}: residuals of fit {fit!r} (on {fitted_on})", dt=float(ds.attrs["dt"])
+    )
+
+
+def valve_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> Figure:
     """Fig. 17: hysteretic force against relative displacement of each Bouc-Wen fit's best run on
     every experiment."""
     from pipeline.models.valve import boucwen_loops
-    from pipeline.tables import fit_name
 
-    dt, substeps = float(ds.attrs["dt"]), int(ds.attrs["substeps"])
-    hold = str(ds.attrs.get("input_hold", "zoh"))
-    sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
-    cost = sub.best_cost.isel(generation=-1).values
-    names = list(dict.fromkeys(fits))
-    fig, axes = plt.subplots(1, len(names), figsize=(4 * len(names), 3.4), squeeze=False)
-    for ax, fit in zip(axes[0], names, strict=True):
-        at = np.flatnonzero(fits == fit)
-        i = at[int(np.argmin(cost[at]))]
-        best = (
-            sub.best_params.isel(run=i, generation=-1).sel(param=["P1", "P2", "P3", "P4", "P5", "P6"]).values
-        )
-        # largest record first, so the smaller loops are drawn on top of it
-        for e in sorted(
-            ds.experiment.values, key=lambda e: -float(np.nanstd(ds.data_input.sel(experiment=e)))
-        ):
-            n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else ds.sizes["time"]
-            u = ds.data_input.sel(experiment=e).values[:n]
-            rel, z = boucwen_loops(best, u, dt, substeps=substeps, hold=hold)
-            ax.plot(rel, z, lw=0.5, label=str(e))
-        ax.set_title(f"fit {fit} (on {sub.fitted_on.values[i]})", fontsize=9)
+    s = summarize(ds) if summary is None else summary
+    dt = float(ds.attrs["dt"])
+    data = ds[[v for v in ("data_input", "data_n_samples") if v in ds]].load()
+    sel = np.flatnonzero(s.study.values == study)
+    by = {f: sel[at] for f, at in groups(fit_labels(s)[sel], sort=False).items()}
+    fig = Figure(figsize=(4.2 * len(by), 3.8), layout="constrained")
+    axes = fig.subplots(1, len(by), squeeze=False)[0]
+    # largest record first, so that the smaller loops are drawn on top of it
+    order = sorted(data.experiment.values, key=lambda e: -float(np.nanstd(data.data_input.sel(experiment=e))))
+    for ax, (fit, at) in zip(axes, by.items(), strict=True):
+        i = lowest_cost(s, at)
+        ax.set_title(f"fit {fit} (on {s.fitted_on.values[at[0]]})", fontsize=9)
+        if i is None:
+            continue
+        best = s.estimate.isel(run=i).sel(param=["P1", "P2", "P3", "P4", "P5", "P6"]).values
+        for e in order:
+            n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
+            rel, z = boucwen_loops(best, data.data_input.sel(experiment=e).values[:n], dt, **_model_args(ds))
+            ax.plot(rel, z, lw=0.8, label=str(e))
+        ax.ticklabel_format(style="sci", scilimits=(-2, 3))
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.yaxis.set_major_locator(MaxNLocator(5))
         ax.set_xlabel("relative displacement u (m)")
-    axes[0, 0].set_ylabel("z (per unit mass)")
-    axes[0, 0].legend(fontsize=7)
+    axes[0].set_ylabel("z per unit mass (m/s^2)")
+    axes[0].legend(fontsize=7, title="experiment", title_fontsize=7)
     fig.suptitle(f"{study}: hysteresis loops of the identified models (Fig. 17)")
-    fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def _widest_fit(preds: dict) -> str:
+    """The fit trained on the most experiments (the first such): the one whose residuals say most."""
+    return max(preds, key=lambda f: len(preds[f][0].split("+")))
+
+
+def figures(ds: xr.Dataset) -> Iterator[tuple[str, Figure]]:
+    """Every figure the stored studies support, as ``(name, figure)``, one at a time; the run
+    summary is loaded once."""
+    s_all = summarize(ds)
+    boucwen = ds.attrs.get("model") == "boucwen"
+    for study, kind in study_kinds(s_all).items():
+        sel = np.flatnonzero(s_all.study.values == study)
+        sub, s = ds.isel(run=sel), s_all.isel(run=sel)
+        if kind in ("fits", "diagnose"):
+            preds = _fit_predictions(sub, study, summary=s)
+            if kind == "diagnose":  # the nominal model and the best augmented one: not every refit
+                preds = _diagnose_pair(s, preds, str(ds.attrs["model"]))
+            if not preds:
+                continue
+            yield f"{study}_overlay", fit_overlay(sub, preds, f"{study}: measured and predicted output")
+            yield f"{study}_frf", frf(sub, preds, study)
+            yield f"{study}_residuals", fit_residuals(sub, preds, _widest_fit(preds), study)
+            if kind == "fits" and "valve_boucwen" in s.model.values:
+                yield f"{study}_hysteresis", valve_loops(sub, study, summary=s)
+        elif kind == "de_settings":
+            title = f"{study}: convergence per DE setting"
+            yield f"{study}_convergence", convergence(sub, "de_setting", title, summary=s)
+        elif kind == "ranges":
+            yield f"{study}_convergence", convergence(sub, "stage", f"{study}: convergence", summary=s)
+            yield f"{study}_scatter", scatter(sub, "stage", f"{study}: estimates per stage", summary=s)
+            if boucwen:
+                title = f"{study}: lowest-MSE run per stage (Figs 5-6)"
+                yield f"{study}_hysteresis", hysteresis(sub, "stage", title, summary=s)
+        else:
+            for nk, at in groups(s.noise_kind.values).items():
+                k, sk, stem = sub.isel(run=at), s.isel(run=at), f"{study}_{nk}"
+                yield f"{stem}_overlay", overlay(k, f"{stem}: best run per level (Fig. 7)", summary=sk)
+                yield f"{stem}_convergence", convergence(k, "nsr", f"{stem}: convergence", summary=sk)
+                yield f"{stem}_scatter", scatter(k, "nsr", f"{stem}: estimates across seeds", summary=sk)
+                if boucwen:
+                    title = f"{stem}: hysteresis loops (Figs 5-6)"
+                    yield f"{stem}_hysteresis", hysteresis(k, "nsr", title, summary=sk)
+
+
+def _diagnose_pair(s: xr.Dataset, preds: dict, nominal: str) -> dict:
+    """Of a diagnosis's fits, the nominal model's lowest-cost one and the lowest-cost fit of another
+    model on the same experiments."""
+    best = {}
+    for fit, at in groups(fit_labels(s), sort=False).items():
+        i = lowest_cost(s, at)
+        if fit in preds and i is not None:
+            best[fit] = (str(s.model.values[i]), str(s.fitted_on.values[i]), float(s.cost.values[i]))
+    base = [f for f, (m, _, _) in best.items() if m == nominal]
+    if not base:
+        return {}
+    b = min(base, key=lambda f: best[f][2])
+    rivals = [f for f, (m, on, _) in best.items() if m != nominal and on == best[b][1]]
+    pair = [b] + ([min(rivals, key=lambda f: best[f][2])] if rivals else [])
+    return {f: preds[f] for f in pair}
+
+
+def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
+    """Write every figure of :func:`figures` as ``folder/NAME.png``; return the paths."""
+    return [save_figure(fig, Path(folder) / f"{name}.png") for name, fig in figures(ds)]
 
 
 def confusion_figure(confusion, path: Path) -> Path:
     """The blind study's confusion matrix (rows hidden effect, columns named), counts annotated."""
-    fig, ax = plt.subplots(figsize=(1 + 0.7 * confusion.shape[1], 1 + 0.55 * confusion.shape[0]))
+    fig = Figure(figsize=(1 + 0.7 * confusion.shape[1], 1 + 0.55 * confusion.shape[0]), layout="constrained")
+    ax = fig.subplots()
     ax.imshow(confusion.values, cmap="Blues")
     ax.set_xticks(range(confusion.shape[1]), confusion.columns, rotation=45, ha="right", fontsize=8)
     ax.set_yticks(range(confusion.shape[0]), confusion.index, fontsize=8)
@@ -332,5 +591,4 @@ def confusion_figure(confusion, path: Path) -> Path:
             )
     ax.set_xlabel("named by the diagnosis")
     ax.set_ylabel("hidden effect")
-    fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -7,35 +7,40 @@ import argparse
 import sys
 from pathlib import Path
 
+import xarray as xr
+
 from pipeline.plots import build_figures
 from pipeline.results import open_results
-from pipeline.tables import build_tables, write_table
-
-NOTES = {
-    "noise_crb": "Spread (std, ddof=1) of the estimates across seeds against the Cramer-Rao bound"
-    " sqrt(sigma^2 [(S^T S)^-1]_jj) at the reference, sigma = NSR/100 std(clean); robust_*: 1.4826 MAD.",
-    "de_settings": "Success: best MSE below 1e-6 % after 200 generations; evaluations to target ="
-    " population size x (first generation below target + 1).",
-    "ranges": "DE settings of this study: see the store's config attrs (the ranges sweep uses de=paper,"
-    " F 0.9 / CR 0.5, unless de was set on the command line). Paper values in *_paper columns.",
-    "noise": "MSE noisy: eq. 8 against the noisy reference, normalised by its variance; floor ="
-    " 100 r^2/(1+r^2). Paper values (Table 4) in *_paper columns.",
-}
+from pipeline.tables import build_tables, terminal_view, write_table
 
 
-def build_reports(output_dir: Path, *, print_tables: bool = False) -> dict[str, Path]:
-    """Write every table (Markdown, CSV) and figure (PNG) the store in ``output_dir`` supports."""
-    output_dir = Path(output_dir)
-    ds = open_results(output_dir)
+def write_tables(ds: xr.Dataset, output_dir: Path, *, print_tables: bool = False) -> dict[str, Path]:
+    """Write every table the store ``ds`` supports into ``output_dir/tables`` (full Markdown and CSV)
+    and, with ``print_tables``, print each one's compact terminal view as it is written."""
     written = {}
     for name, table in build_tables(ds).items():
-        note = next((v for k, v in NOTES.items() if name.startswith(k)), "")
-        md = write_table(table, output_dir / "tables", name, note)
-        written[name] = output_dir / "tables" / f"{name}.md"
+        write_table(table, Path(output_dir) / "tables", name)
+        written[name] = Path(output_dir) / "tables" / f"{name}.md"
         if print_tables:
-            print(md)
-    for path in build_figures(ds, output_dir / "figures"):
-        written[path.stem] = path
+            print(terminal_view(table, name), flush=True)
+    return written
+
+
+def write_figures(ds: xr.Dataset, output_dir: Path) -> dict[str, Path]:
+    """Write every figure the store ``ds`` supports into ``output_dir/figures`` (PNG)."""
+    return {path.stem: path for path in build_figures(ds, Path(output_dir) / "figures")}
+
+
+def build_reports(
+    output_dir: Path, *, print_tables: bool = False, tables: bool = True, figures: bool = True
+) -> dict[str, Path]:
+    """Write the tables (Markdown, CSV), then the figures (PNG), that the store in ``output_dir``
+    supports; ``tables=False`` or ``figures=False`` skips either (e.g. tables printed first, figures
+    after the timing line: :func:`write_tables` and :func:`write_figures` on one opened store)."""
+    ds = open_results(output_dir)
+    written = write_tables(ds, output_dir, print_tables=print_tables) if tables else {}
+    if figures:
+        written.update(write_figures(ds, output_dir))
     return written
 
 

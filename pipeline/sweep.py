@@ -329,7 +329,11 @@ def open_store(app: AppConfig, stages: list[Stage], dataset: xr.Dataset | None =
         "substeps": app.data.substeps,
         "input_hold": app.data.input_hold,
         **(
-            {"input_kind": dataset.attrs["input_kind"], "output_kind": dataset.attrs["output_kind"]}
+            {
+                k: dataset.attrs[k]
+                for k in ("input_kind", "output_kind", "input_units", "output_units")
+                if k in dataset.attrs
+            }
             if dataset is not None
             else {}
         ),

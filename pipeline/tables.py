@@ -1,9 +1,14 @@
 """Statistics tables built from the results store alone (never recomputing a run).
 
-Each table is a ``pandas.DataFrame`` with the paper's published figures in ``*_paper`` columns
-beside ours, written as Markdown and CSV by :func:`write_table`.
+Every table reads one in-memory summary of the store (:func:`summarize`: each run's coordinates and
+final estimate, loaded once, so that building a table costs time linear in the runs and never indexes
+the lazy store row by row). Each table is a ``pandas.DataFrame`` with the paper's published figures in
+``*_paper`` columns beside ours; its ``attrs`` hold a ``note`` (what the columns are, which runs
+diverged) and ``compact``, the columns of the terminal view (:func:`terminal_view`). :func:`write_table`
+writes the full table as Markdown and CSV.
 """
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -53,83 +58,224 @@ PAPER_RANGES = {
 }
 
 
+#: an estimate closer to a search bound than this share of the box width is flagged as on the edge
+EDGE_TOL = 1e-3
+#: run status of a run whose DE diverged (every member's simulation blew up)
+DIVERGED = "diverged"
+#: per-run variables small enough to hold in memory for every table and figure
+SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_percent")
+
+
+def summarize(ds: xr.Dataset) -> xr.Dataset:
+    """The per-run summary every table and figure reads, in memory: run coordinates, each run's final
+    estimate ``estimate (run, param)`` and its cost ``cost (run)`` (eq. 8 MSE in percent, penalty
+    included), and the small per-run variables of :data:`SUMMARY_VARIABLES` present in the store.
+
+    Parameters
+    ----------
+    ds : a results store from :func:`pipeline.results.open_results` (or a selection of its runs), or
+        a summary already, returned unchanged.
+    """
+    if "estimate" in ds and "cost" in ds:
+        return ds
+    fin = final_summary(ds)
+    out = fin[[v for v in SUMMARY_VARIABLES if v in fin]]
+    return out.assign(estimate=fin.best_params, cost=fin.best_cost).drop_vars("generation", errors="ignore")
+
+
+def diverged(summary: xr.Dataset) -> np.ndarray:
+    """Runs whose DE diverged (status, or no finite cost): left out of every best run and spread."""
+    bad = ~np.isfinite(summary.cost.values)
+    if "status" in summary.coords:
+        bad |= summary.status.values == DIVERGED
+    return bad
+
+
+def fit_labels(summary: xr.Dataset) -> np.ndarray:
+    """The fit each run belongs to: the ``fit`` coordinate, or for stores written before it existed
+    the run key ``study/FIT/seed=NNNN`` without its study and seed."""
+    if "fit" in summary.coords:
+        return summary.fit.values.astype(str)
+    return np.array(["/".join(str(k).split("/")[1:-1]) for k in summary.run_key.values])
+
+
+def study_kinds(ds: xr.Dataset) -> dict[str, str]:
+    """What each study of a store is, which decides its tables and figures: ``noise`` (Table 4),
+    ``ranges`` (Tables 1-3), ``de_settings``, ``fits`` (studies of a measured dataset: identify,
+    experimental, real data) or ``diagnose`` (the fits of a gap diagnosis)."""
+    kinds = {}
+    for study in dict.fromkeys(ds.study.values.astype(str)):
+        at = ds.study.values == study
+        if ds.attrs.get("sweep") in ("diagnose", "blind"):
+            kinds[study] = "diagnose"
+        elif "mse" in ds:
+            kinds[study] = "fits"
+        elif "de_setting" in ds.coords and (ds.de_setting.values[at] != "").all():
+            kinds[study] = "de_settings"
+        elif ds.stage.values[at].max() > 1 or study.startswith("ranges"):
+            kinds[study] = "ranges"
+        else:
+            kinds[study] = "noise"
+    return kinds
+
+
+def groups(labels: np.ndarray, *, sort: bool = True) -> dict:
+    """Positions of each distinct value of ``labels``, in one pass over them; values in order, or in
+    order of first appearance when not ``sort``."""
+    series = pd.Series(np.asarray(labels))
+    return {k: np.asarray(v) for k, v in series.groupby(series, sort=sort, dropna=False).indices.items()}
+
+
+def lowest_cost(summary: xr.Dataset, at: np.ndarray) -> int | None:
+    """Position of the lowest-cost run among ``at`` that did not diverge, or None."""
+    ok = at[~diverged(summary)[at]]
+    return int(ok[np.argmin(summary.cost.values[ok])]) if ok.size else None
+
+
+def on_edge(summary: xr.Dataset, run: int, names: Sequence[str]) -> str:
+    """The parameters of ``run`` whose estimate lies on its search box (within :data:`EDGE_TOL` of
+    the box width) or beyond it (DE's penalty lets a member leave the box), as ``"beta (upper)"`` or
+    ``"beta (below lower)"``: the box, not the data, decided those values."""
+    est = summary.estimate.isel(run=run).sel(param=list(names)).values
+    lo = summary.lower.isel(run=run).sel(param=list(names)).values
+    hi = summary.upper.isel(run=run).sel(param=list(names)).values
+    tol = EDGE_TOL * (hi - lo)
+    flags = []
+    for p, e, low, high, t in zip(names, est, lo, hi, tol, strict=True):
+        if not np.isfinite(e):
+            continue
+        if e - low <= t:
+            flags.append(f"{p} ({'lower' if e >= low else 'below lower'})")
+        elif high - e <= t:
+            flags.append(f"{p} ({'upper' if e <= high else 'above upper'})")
+    return ", ".join(flags)
+
+
+def _note(summary: xr.Dataset, at: np.ndarray, text: str) -> str:
+    """``text`` and the run keys of the diverged runs among ``at``."""
+    bad = at[diverged(summary)[at]]
+    if bad.size:
+        keys = ", ".join(str(k) for k in summary.run_key.values[bad][:20])
+        more = f" and {bad.size - 20} more" if bad.size > 20 else ""
+        text += f" Diverged runs ({bad.size}, left out of the best runs and spreads): {keys}{more}."
+    return text
+
+
+def _seeds_phrase(counts: pd.Series) -> str:
+    """``"20 seeds"``, or when the rows differ, which column counts them."""
+    distinct = sorted({int(c) for c in counts})
+    return f"{distinct[0]} seeds" if len(distinct) == 1 else f"seeds (column {counts.name})"
+
+
 def noise_tables(ds: xr.Dataset, study: str) -> dict[str, pd.DataFrame]:
     """Table 4 (and its equation-noise counterpart) for one study, per noise kind.
 
-    Per NSR level: the lowest-cost run's parameters, its MSE against the noisy reference (the
-    fitted cost) and against the clean signal, the output-noise floor ``100 r^2/(1+r^2)``, the
-    parameter errors of that run in percent, and the spread (std, ddof=1) of the estimates across
-    seeds.
+    Per NSR level: the lowest-cost run of the level's seeds, its parameters, its MSE against the
+    noisy reference (the fitted cost) and against the clean signal, the output-noise floor
+    ``100 r^2/(1+r^2)``, the parameter errors of that run in percent, the parameters it has on the
+    search box, and the spread (std, ddof=1) of the estimates across the seeds that did not diverge.
+
+    Parameters
+    ----------
+    ds : a results store or its :func:`summarize`.
+    study : the study's name.
     """
-    sub = ds.isel(run=(ds.study == study).values)
-    names = [str(p) for p in sub.param.values]
+    s = summarize(ds)
+    names = [str(p) for p in s.param.values]
+    bad = diverged(s)
     tables = {}
-    for kind in np.unique(sub.noise_kind.values):
-        k = sub.isel(run=(sub.noise_kind == kind).values)
-        fin = k
+    in_study = s.study.values == study
+    for kind in dict.fromkeys(s.noise_kind.values[in_study]):
         rows = []
-        for nsr in np.unique(k.nsr.values):
-            at = (k.nsr == nsr).values
-            best_i = int(np.argmin(fin.best_cost.values[at]))
-            run = np.flatnonzero(at)[best_i]
-            est = fin.best_params.values[run]
-            true = k.true_params.values[run]
-            spread = (
-                fin.best_params.values[at].std(axis=0, ddof=1)
-                if at.sum() > 1
-                else np.full(len(names), np.nan)
-            )
-            row = {"nsr": float(nsr), "runs": int(at.sum())}
-            row.update({p: v for p, v in zip(names, est, strict=True)})
-            row["mse_noisy"] = float(fin.best_cost.values[run])
-            row["mse_clean"] = float(k.mse_clean.values[run])
+        sel = np.flatnonzero(in_study & (s.noise_kind.values == kind))
+        for nsr, at in groups(s.nsr.values[sel]).items():
+            at = sel[at]
+            ok = at[~bad[at]]
+            run = lowest_cost(s, at)
+            est = s.estimate.values[run] if run is not None else np.full(len(names), np.nan)
+            true = s.true_params.values[at[0]]
+            spread = s.estimate.values[ok].std(axis=0, ddof=1) if ok.size > 1 else np.full(len(names), np.nan)
+            row = {"nsr": float(nsr), "runs": int(at.size), "diverged": int(at.size - ok.size)}
+            row.update(dict(zip(names, est, strict=True)))
+            row["mse_noisy"] = float(s.cost.values[run]) if run is not None else np.nan
+            row["mse_clean"] = float(s.mse_clean.values[run]) if run is not None else np.nan
             if kind == "output":
                 row["floor"] = mse_floor(float(nsr))
                 row["mse_over_floor"] = row["mse_noisy"] / row["floor"] if row["floor"] > 0 else np.nan
+            row["on_edge"] = on_edge(s, run, names) if run is not None else ""
             row.update(
                 {f"err_{p}_%": 100 * (e - t) / abs(t) for p, e, t in zip(names, est, true, strict=True)}
             )
-            row.update({f"std_{p}": s for p, s in zip(names, spread, strict=True)})
+            row.update({f"std_{p}": v for p, v in zip(names, spread, strict=True)})
             if kind == "output" and float(nsr) in PAPER_TABLE4.index and names == list(PARAMS):
                 paper = PAPER_TABLE4.loc[float(nsr)]
                 row.update({f"{p}_paper": paper[p] for p in PARAMS})
                 row["mse_paper"] = paper["mse"]
             rows.append(row)
-        tables[f"{study}_{kind}"] = pd.DataFrame(rows).set_index("nsr")
+        table = pd.DataFrame(rows).set_index("nsr")
+        table.attrs["note"] = _note(
+            s,
+            sel,
+            f"Parameter columns: the lowest-cost run of the {_seeds_phrase(table.runs)} at each NSR level"
+            " (DE final estimate); mse_noisy: its eq. 8 MSE against the noisy reference (what DE"
+            " minimised), mse_clean: against the noise-free response"
+            + ("; floor = 100 r^2/(1+r^2), r = NSR/100" if kind == "output" else "")
+            + f"; err_*_%: its error against the reference; on_edge: its parameters within"
+            f" {EDGE_TOL:.1%} of the box width of a search bound; std_*: spread (std, ddof=1) across"
+            " the level's seeds."
+            + (" Paper values (Table 4) in *_paper columns." if "mse_paper" in table else ""),
+        )
+        table.attrs["compact"] = [
+            c
+            for c in ("runs", "diverged", *names, "mse_noisy", "mse_clean", "floor", "on_edge")
+            if c in table
+        ]
+        tables[f"{study}_{kind}"] = table
     return tables
 
 
 def ranges_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
     """Tables 1-3 in one frame: per stage and parameter the reference, the lowest-MSE vector, the
-    mean and std over the stage's runs (ddof=1), the stage's search box, the reduced range
-    ``mean +- std`` it implies (eq. 13) and whether the reference lies inside it, the stage's best
-    MSE, and the paper's figures."""
-    sub = ds.isel(run=(ds.study == study).values)
-    names = [str(p) for p in sub.param.values]
+    mean and std over the stage's runs (ddof=1, runs that diverged left out), the stage's search box,
+    the reduced range ``mean +- std`` it implies (eq. 13) and whether the reference lies inside it,
+    whether the lowest-MSE estimate lies on the box, the stage's best MSE, and the paper's figures.
+
+    Parameters
+    ----------
+    ds : a results store or its :func:`summarize`.
+    study : the study's name.
+    """
+    s = summarize(ds)
+    names = [str(p) for p in s.param.values]
+    bad = diverged(s)
+    sel = np.flatnonzero(s.study.values == study)
     rows = []
-    for stage in np.unique(sub.stage.values):
-        s = sub.isel(run=(sub.stage == stage).values)
-        fin = s
-        best_i = int(np.argmin(fin.best_cost.values))
-        est = fin.best_params.values
-        mean, std = est.mean(axis=0), est.std(axis=0, ddof=1)
+    for stage, at in groups(s.stage.values[sel]).items():
+        at = sel[at]
+        ok = at[~bad[at]]
+        best = lowest_cost(s, at)
+        est = s.estimate.values[ok]
+        mean, std = est.mean(axis=0), est.std(axis=0, ddof=1) if ok.size > 1 else np.full(len(names), np.nan)
+        edge = on_edge(s, best, names) if best is not None else ""
         paper = PAPER_RANGES.get(int(stage)) if names == list(PARAMS) else None
         for j, p in enumerate(names):
-            ref = float(s.true_params.values[0, j])
+            ref = float(s.true_params.values[at[0], j])
             row = {
                 "stage": int(stage),
                 "param": p,
                 "reference": ref,
-                "lmse": est[best_i, j],
+                "lmse": s.estimate.values[best, j] if best is not None else np.nan,
+                "lmse_on_edge": f"{p} (" in edge,
                 "mean": mean[j],
                 "std": std[j],
-                "search_lower": float(s.lower.values[0, j]),
-                "search_upper": float(s.upper.values[0, j]),
+                "search_lower": float(s.lower.values[at[0], j]),
+                "search_upper": float(s.upper.values[at[0], j]),
                 "reduced_lower": mean[j] - std[j],
                 "reduced_upper": mean[j] + std[j],
                 "reference_inside": bool(mean[j] - std[j] <= ref <= mean[j] + std[j]),
-                "best_mse": float(fin.best_cost.values[best_i]),
-                "runs": int(s.sizes["run"]),
+                "best_mse": float(s.cost.values[best]) if best is not None else np.nan,
+                "runs": int(at.size),
+                "diverged": int(at.size - ok.size),
             }
             if paper is not None:
                 row.update(
@@ -141,35 +287,61 @@ def ranges_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
                     }
                 )
             rows.append(row)
-    return pd.DataFrame(rows).set_index(["stage", "param"])
+    table = pd.DataFrame(rows).set_index(["stage", "param"])
+    table.attrs["note"] = _note(
+        s,
+        sel,
+        f"Per stage, over its {_seeds_phrase(table.runs)}: lmse: the lowest-MSE run's estimate"
+        " (lmse_on_edge: within"
+        f" {EDGE_TOL:.1%} of the box width of a search bound); mean, std (ddof=1) of the estimates;"
+        " reduced range = mean +- std (eq. 13), the next stage's box. DE settings of this study: see the"
+        " store's config attrs (the ranges sweep uses de=paper, F 0.9 / CR 0.5, unless de was set on the"
+        " command line)." + (" Paper values in *_paper columns." if "lmse_paper" in table else ""),
+    )
+    table.attrs["compact"] = [
+        "reference",
+        "lmse",
+        "lmse_on_edge",
+        "mean",
+        "std",
+        "reduced_lower",
+        "reduced_upper",
+        "reference_inside",
+        "best_mse",
+        "runs",
+    ]
+    return table
 
 
 def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
-    """Every table the stored studies support, by name."""
-    full, ds = ds, final_summary(ds)
+    """Every table the stored studies support, by name; the store's summary is loaded once."""
+    s = summarize(ds)
     tables: dict[str, pd.DataFrame] = {}
     fits = {}
-    for study in np.unique(ds.study.values):
-        sub_stage = ds.stage.values[(ds.study == study).values]
-        if "mse" in ds:  # a measured dataset: fits studies
-            fits[study] = tables[f"{study}_fits"] = fits_table(ds, study, output_variances(full))
-            continue
-        if study == "identify":
-            continue
-        if "de_setting" in ds and (ds.de_setting.values[(ds.study == study).values] != "").all():
-            tables[f"{study}_table"] = de_settings_table(full, study)
-            continue
-        if sub_stage.max() > 1 or study.startswith("ranges"):
-            tables[f"{study}_tables_1_3"] = ranges_table(ds, study)
+    variances = output_variances(ds) if "data_output" in ds else None
+    for study, kind in study_kinds(s).items():
+        if kind in ("fits", "diagnose"):
+            fits[study] = tables[f"{study}_fits"] = fits_table(s, study, variances)
+        elif kind == "de_settings":
+            tables[f"{study}_table"] = de_settings_table(ds, study)
+        elif kind == "ranges":
+            tables[f"{study}_tables_1_3"] = ranges_table(s, study)
         else:
-            tables.update(noise_tables(ds, study))
-            levels = [v for v in (1.0, 10.0, 100.0) if v in ds.nsr.values]
-            k = (ds.study == study) & (ds.noise_kind == "output")
-            enough = all(int((k & (ds.nsr == v)).sum()) >= 20 for v in levels)
-            if levels and enough and str(ds.model.values[0]) == "boucwen":
+            tables.update(noise_tables(s, study))
+            levels = [v for v in (1.0, 10.0, 100.0) if v in s.nsr.values]
+            k = (s.study.values == study) & (s.noise_kind.values == "output")
+            enough = all(int((k & (s.nsr.values == v)).sum()) >= 20 for v in levels)
+            if levels and enough and str(s.model.values[0]) == "boucwen":
                 from pipeline.uncertainty import crb_table
 
-                tables[f"{study}_crb"] = crb_table(full, levels=levels, study=str(study))
+                crb = crb_table(ds, levels=levels, study=str(study))
+                crb.attrs["note"] = (
+                    "Spread (std, ddof=1) of the estimates across seeds against the Cramer-Rao bound"
+                    " sqrt(sigma^2 [(S^T S)^-1]_jj) at the reference, sigma = NSR/100 std(clean);"
+                    " robust_*: 1.4826 MAD; ratio = spread / bound."
+                )
+                crb.attrs["compact"] = ["runs", *[c for c in crb if c.endswith("ratio")]]
+                tables[f"{study}_crb"] = crb
     linear = fits.get("linear")
     if linear is not None and {"low", "high"} <= set(linear.index):
         tables["table5"] = table5(linear)
@@ -178,12 +350,36 @@ def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
     return tables
 
 
+def markdown(table: pd.DataFrame, columns: Sequence[str] | None = None) -> str:
+    """The table as Markdown (4 significant digits); a multi-level index becomes plain columns."""
+    t = table if columns is None else table[list(columns)]
+    if t.index.nlevels > 1:
+        return t.reset_index().to_markdown(index=False, floatfmt=".4g")
+    return t.to_markdown(floatfmt=".4g")
+
+
+def terminal_view(table: pd.DataFrame, name: str) -> str:
+    """A view that fits a terminal: the table's ``compact`` columns (else every column that is not a
+    paper figure, spread or error), its note, and where the full table is."""
+    compact = table.attrs.get("compact") or [
+        c for c in table.columns if not (c.endswith("_paper") or c.startswith(("std_", "err_")))
+    ]
+    compact = [c for c in compact if c in table.columns]
+    hidden = len(table.columns) - len(compact)
+    text = f"### {name}\n\n{markdown(table, compact)}\n"
+    if hidden:
+        text += f"({hidden} more columns in tables/{name}.md and .csv)\n"
+    return text
+
+
 def write_table(table: pd.DataFrame, folder: Path, name: str, note: str = "") -> str:
-    """Write ``name.csv`` and ``name.md`` into ``folder``; return the Markdown."""
+    """Write ``name.csv`` and ``name.md`` (the full table, with ``note`` or the table's own note) into
+    ``folder``; return the Markdown."""
     folder.mkdir(parents=True, exist_ok=True)
     table.to_csv(folder / f"{name}.csv")
+    note = note or table.attrs.get("note", "")
     md = f"### {name}\n\n{note}\n\n" if note else f"### {name}\n\n"
-    md += table.to_markdown(floatfmt=".4g") + "\n"
+    md += markdown(table) + "\n"
     (folder / f"{name}.md").write_text(md)
     return md
 
@@ -203,66 +399,85 @@ PAPER_TABLE5 = pd.DataFrame(
 PAPER_BOUCWEN = {"low": {"low": 11.17, "high": 41.10}, "two_step": {"low": 20.0, "high": 11.12}}
 
 
-def fit_name(run_key: str) -> str:
-    """The fit a run belongs to, from its key ``study/fit/seed=NNNN``."""
-    return run_key.split("/")[1]
-
-
 def output_variances(ds: xr.Dataset) -> dict[str, float]:
-    """Variance of each stored experiment's measured output, over its own length."""
+    """Variance of each stored experiment's measured output, over its own length (read once)."""
+    data = ds[[v for v in ("data_output", "data_n_samples") if v in ds]].load()
     out = {}
-    for e in ds.experiment.values:
-        y = ds.data_output.sel(experiment=e).values
-        n = int(ds.data_n_samples.sel(experiment=e)) if "data_n_samples" in ds else y.size
+    for e in data.experiment.values:
+        y = data.data_output.sel(experiment=e).values
+        n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else y.size
         out[str(e)] = float(np.var(y[:n]))
     return out
 
 
 def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = None) -> pd.DataFrame:
-    """Per fit of a ``fits`` study, the lowest-cost run over seeds: its parameters, its eq. 8 MSE and
-    fit 100 (1 - NRMSE) on every experiment (own and cross), the RMS error in output units when the
-    output variances are given (RMSE = sqrt(MSE / 100 var(y)), eq. 8 inverted), and the spread of the
-    parameters and of the MSEs across seeds."""
-    sub = ds.isel(run=(ds.study == study).values)
-    fits = np.array([fit_name(k) for k in sub.run_key.values])
-    labels = [str(e) for e in ds["experiment"].values]
+    """Per fit of a ``fits`` study, the lowest-cost run over its seeds: its parameters, those on the
+    search box, its eq. 8 MSE and fit 100 (1 - NRMSE) on every experiment (own and cross), the RMS
+    error in output units when the output variances are given (RMSE = sqrt(MSE / 100 var(y)), eq. 8
+    inverted), and the spread (std, ddof=1) of the parameters and of the MSEs across seeds.
+
+    Parameters
+    ----------
+    ds : a results store or its :func:`summarize`.
+    study : the study's name.
+    variances : per experiment the variance of its measured output (:func:`output_variances`).
+    """
+    s = summarize(ds)
+    sel = np.flatnonzero(s.study.values == study)
+    fits = fit_labels(s)
+    labels = [str(e) for e in s["experiment"].values]
+    bad = diverged(s)
+    mse, fit_pct = s.mse.values, s.fit_percent.values
     rows = []
-    for fit in dict.fromkeys(fits):
-        at = np.flatnonzero(fits == fit)
-        cost = sub.best_cost.values[at]
-        i = at[int(np.argmin(cost))]
-        names = [
-            str(p) for p, v in zip(sub.param.values, sub.best_params.values[i], strict=True) if np.isfinite(v)
-        ]
+    for fit, at in groups(fits[sel], sort=False).items():
+        at = sel[at]
+        ok = at[~bad[at]]
+        i = lowest_cost(s, at)
+        j = at[0] if i is None else i
+        est = s.estimate.values[j]
+        names = [str(p) for p, v in zip(s.param.values, est, strict=True) if np.isfinite(v)]
         row = {
             "fit": fit,
-            "fitted_on": str(sub.fitted_on.values[i]),
-            "model": str(sub.model.values[i]),
-            "seeds": len(at),
-            "best_cost": float(sub.best_cost.values[i]),
+            "fitted_on": str(s.fitted_on.values[j]),
+            "model": str(s.model.values[j]),
+            "seeds": int(at.size),
+            "diverged": int(at.size - ok.size),
+            "best_cost": float(s.cost.values[i]) if i is not None else np.nan,
         }
-        row.update({p: float(sub.best_params.sel(param=p).values[i]) for p in names})
-        row.update({f"mse_{e}": float(v) for e, v in zip(labels, sub.mse.values[i], strict=True)})
-        row.update({f"fit%_{e}": float(v) for e, v in zip(labels, sub.fit_percent.values[i], strict=True)})
+        row.update({p: float(s.estimate.sel(param=p).values[j]) for p in names})
+        row["on_edge"] = on_edge(s, i, names) if i is not None else ""
+        row.update({f"mse_{e}": float(v) for e, v in zip(labels, mse[j], strict=True)})
+        row.update({f"fit%_{e}": float(v) for e, v in zip(labels, fit_pct[j], strict=True)})
         if variances:
             row.update(
                 {
                     f"rmse_{e}": float(np.sqrt(v / 100 * variances[e]))
-                    for e, v in zip(labels, sub.mse.values[i], strict=True)
+                    for e, v in zip(labels, mse[j], strict=True)
                 }
             )
-        if len(at) > 1:
+        if ok.size > 1:
+            row.update({f"std_{p}": float(s.estimate.sel(param=p).values[ok].std(ddof=1)) for p in names})
             row.update(
-                {f"std_{p}": float(sub.best_params.sel(param=p).values[at].std(ddof=1)) for p in names}
-            )
-            row.update(
-                {
-                    f"std_mse_{e}": float(v)
-                    for e, v in zip(labels, sub.mse.values[at].std(axis=0, ddof=1), strict=True)
-                }
+                {f"std_mse_{e}": float(v) for e, v in zip(labels, mse[ok].std(axis=0, ddof=1), strict=True)}
             )
         rows.append(row)
-    return pd.DataFrame(rows).set_index("fit")
+    table = pd.DataFrame(rows).set_index("fit")
+    table.attrs["note"] = _note(
+        s,
+        sel,
+        f"Per fit, the lowest-cost run of its {_seeds_phrase(table.seeds)} (DE final estimate):"
+        " parameter columns, on_edge (parameters within"
+        f" {EDGE_TOL:.1%} of the box width of a search bound), best_cost (the fitted cost: eq. 8 MSE"
+        " summed over the fitted experiments, + penalty); per experiment E: mse_E (eq. 8, %), fit%_E"
+        " = 100 (1 - NRMSE), rmse_E in output units; std_*: spread (ddof=1) across seeds.",
+    )
+    table.attrs["compact"] = [
+        c
+        for c in table.columns
+        if c in ("fitted_on", "model", "seeds", "diverged", "best_cost", "on_edge")
+        or c.startswith(("mse_", "fit%_"))
+    ]
+    return table
 
 
 def table5(fits: pd.DataFrame) -> pd.DataFrame:
@@ -283,7 +498,12 @@ def table5(fits: pd.DataFrame) -> pd.DataFrame:
                 **{f"{k}_paper": v for k, v in PAPER_TABLE5.loc[fit].items()},
             }
         )
-    return pd.DataFrame(rows).set_index("fit")
+    table = pd.DataFrame(rows).set_index("fit")
+    table.attrs["note"] = (
+        "The lowest-cost linear fit (of its seeds) on each level: P1-P3, its MSE (%) on its own level and"
+        " on the other (cross); paper values (Table 5) in *_paper columns."
+    )
+    return table
 
 
 def two_step_summary(linear: pd.DataFrame, boucwen: pd.DataFrame) -> pd.DataFrame:
@@ -313,7 +533,12 @@ def two_step_summary(linear: pd.DataFrame, boucwen: pd.DataFrame) -> pd.DataFram
                 "mse_high_paper": paper.get("high", np.nan),
             }
         )
-    return pd.DataFrame(rows).set_index("model")
+    table = pd.DataFrame(rows).set_index("model")
+    table.attrs["note"] = (
+        "MSE (%) per level of the lowest-cost fit of each model; worse_mse: the larger of the two;"
+        " cut_%: how much a Bouc-Wen model cuts the linear models' worse cross MSE (section 8.3)."
+    )
+    return table
 
 
 #: the MSE (%) a run must reach to count as a success in the DE-settings study (issue 8)
@@ -321,33 +546,45 @@ SUCCESS_MSE = 1e-6
 
 
 def de_settings_table(ds: xr.Dataset, study: str, target: float = SUCCESS_MSE) -> pd.DataFrame:
-    """Per DE setting: the success rate (share of seeds whose best cost falls below ``target``), the
-    evaluations to reach it (median and max over the successful seeds: population size times the
-    first generation below target, the initial population counted as generation 0), and the median
-    final MSE. Needs the per-generation ``best_cost`` history, so ``ds`` is the full store."""
-    sub = ds.isel(run=(ds.study == study).values)
-    hist = sub.best_cost.load().values
+    """Per DE setting: the success rate (share of seeds whose best cost falls below ``target``; a
+    diverged run fails), the evaluations to reach it (median and max over the successful seeds:
+    population size times the first generation below target, the initial population counted as
+    generation 0), and the median final MSE (of the final estimates). Reads the per-generation
+    ``best_cost`` history of the study's runs, so ``ds`` is the store itself, not a summary."""
+    s = summarize(ds)
+    sel = np.flatnonzero(s.study.values == study)
+    hist = np.asarray(ds.best_cost.isel(run=sel).values)
+    bad = diverged(s)
     rows = []
-    for setting in dict.fromkeys(sub.de_setting.values):
-        at = np.flatnonzero(sub.de_setting.values == setting)
-        h = hist[at]
+    for setting, at in groups(s.de_setting.values[sel], sort=False).items():
+        h, runs = hist[at], sel[at]
         below = h < target
         reached = below.any(axis=1)
         first = np.argmax(below, axis=1)
-        pop = int(sub.de_pop_size.values[at[0]])
+        pop = int(s.de_pop_size.values[runs[0]])
         evals = (first[reached] + 1) * pop
         rows.append(
             {
                 "setting": str(setting),
-                "strategy": str(sub.de_strategy.values[at[0]]),
-                "F": float(sub.de_F.values[at[0]]),
-                "CR": float(sub.de_CR.values[at[0]]),
+                "strategy": str(s.de_strategy.values[runs[0]]),
+                "F": float(s.de_F.values[runs[0]]),
+                "CR": float(s.de_CR.values[runs[0]]),
                 "pop_size": pop,
-                "seeds": len(at),
+                "seeds": int(at.size),
+                "diverged": int(bad[runs].sum()),
                 "success_rate": float(reached.mean()),
                 "evals_to_target_median": float(np.median(evals)) if evals.size else np.nan,
                 "evals_to_target_max": float(evals.max()) if evals.size else np.nan,
-                "final_mse_median": float(np.median(h[:, -1])),
+                "final_mse_median": float(np.median(s.cost.values[runs])),
             }
         )
-    return pd.DataFrame(rows).set_index("setting")
+    table = pd.DataFrame(rows).set_index("setting")
+    generations = hist.shape[1] - 1
+    table.attrs["note"] = _note(
+        s,
+        sel,
+        f"Success: best MSE below {target:g} % within {generations} generations; evaluations to"
+        " target = population size x (first generation below target + 1), over the successful seeds;"
+        " final_mse_median: median over the seeds of the final estimate's MSE (%).",
+    )
+    return table
