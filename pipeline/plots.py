@@ -510,10 +510,15 @@ def _widest_fit(preds: dict) -> str:
     return max(preds, key=lambda f: len(preds[f][0].split("+")))
 
 
-def figures(ds: xr.Dataset) -> Iterator[tuple[str, Figure]]:
-    """Every figure the stored studies support, as ``(name, figure)``, one at a time; the run
-    summary is loaded once."""
-    s_all = summarize(ds)
+def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tuple[str, Figure]]:
+    """Every figure the stored studies support, as ``(name, figure)``, one at a time.
+
+    Parameters
+    ----------
+    ds : a results store (:func:`pipeline.results.open_results`).
+    summary : its :func:`pipeline.tables.summarize`, when already loaded (else loaded here, once).
+    """
+    s_all = summarize(ds) if summary is None else summary
     boucwen = ds.attrs.get("model") == "boucwen"
     for study, kind in study_kinds(s_all).items():
         sel = np.flatnonzero(s_all.study.values == study)
@@ -566,9 +571,9 @@ def _diagnose_pair(s: xr.Dataset, preds: dict, nominal: str) -> dict:
     return {f: preds[f] for f in pair}
 
 
-def build_figures(ds: xr.Dataset, folder: Path) -> list[Path]:
+def build_figures(ds: xr.Dataset, folder: Path, *, summary: xr.Dataset | None = None) -> list[Path]:
     """Write every figure of :func:`figures` as ``folder/NAME.png``; return the paths."""
-    return [save_figure(fig, Path(folder) / f"{name}.png") for name, fig in figures(ds)]
+    return [save_figure(fig, Path(folder) / f"{name}.png") for name, fig in figures(ds, summary=summary)]
 
 
 def confusion_figure(confusion, path: Path) -> Path:

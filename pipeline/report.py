@@ -11,14 +11,16 @@ import xarray as xr
 
 from pipeline.plots import build_figures
 from pipeline.results import open_results
-from pipeline.tables import build_tables, terminal_view, write_table
+from pipeline.tables import build_tables, summarize, terminal_view, write_table
 
 
-def write_tables(ds: xr.Dataset, output_dir: Path, *, print_tables: bool = False) -> dict[str, Path]:
+def write_tables(
+    ds: xr.Dataset, output_dir: Path, *, print_tables: bool = False, summary: xr.Dataset | None = None
+) -> dict[str, Path]:
     """Write every table the store ``ds`` supports into ``output_dir/tables`` (full Markdown and CSV)
-    and, with ``print_tables``, print each one's compact terminal view as it is written."""
+    and, with ``print_tables``, print each one's compact terminal view."""
     written = {}
-    for name, table in build_tables(ds).items():
+    for name, table in build_tables(ds, summary=summary).items():
         write_table(table, Path(output_dir) / "tables", name)
         written[name] = Path(output_dir) / "tables" / f"{name}.md"
         if print_tables:
@@ -26,9 +28,9 @@ def write_tables(ds: xr.Dataset, output_dir: Path, *, print_tables: bool = False
     return written
 
 
-def write_figures(ds: xr.Dataset, output_dir: Path) -> dict[str, Path]:
+def write_figures(ds: xr.Dataset, output_dir: Path, *, summary: xr.Dataset | None = None) -> dict[str, Path]:
     """Write every figure the store ``ds`` supports into ``output_dir/figures`` (PNG)."""
-    return {path.stem: path for path in build_figures(ds, Path(output_dir) / "figures")}
+    return {p.stem: p for p in build_figures(ds, Path(output_dir) / "figures", summary=summary)}
 
 
 def build_reports(
@@ -38,9 +40,10 @@ def build_reports(
     supports; ``tables=False`` or ``figures=False`` skips either (e.g. tables printed first, figures
     after the timing line: :func:`write_tables` and :func:`write_figures` on one opened store)."""
     ds = open_results(output_dir)
-    written = write_tables(ds, output_dir, print_tables=print_tables) if tables else {}
+    summary = summarize(ds)
+    written = write_tables(ds, output_dir, print_tables=print_tables, summary=summary) if tables else {}
     if figures:
-        written.update(write_figures(ds, output_dir))
+        written.update(write_figures(ds, output_dir, summary=summary))
     return written
 
 

@@ -313,9 +313,15 @@ def ranges_table(ds: xr.Dataset, study: str) -> pd.DataFrame:
     return table
 
 
-def build_tables(ds: xr.Dataset) -> dict[str, pd.DataFrame]:
-    """Every table the stored studies support, by name; the store's summary is loaded once."""
-    s = summarize(ds)
+def build_tables(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> dict[str, pd.DataFrame]:
+    """Every table the stored studies support, by name.
+
+    Parameters
+    ----------
+    ds : a results store (:func:`pipeline.results.open_results`).
+    summary : its :func:`summarize`, when already loaded (else loaded here, once).
+    """
+    s = summarize(ds) if summary is None else summary
     tables: dict[str, pd.DataFrame] = {}
     fits = {}
     variances = output_variances(ds) if "data_output" in ds else None

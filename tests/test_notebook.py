@@ -1,4 +1,5 @@
-"""The analysis notebook runs top to bottom on a tiny stored sweep and reproduces its table."""
+"""The analysis notebook runs top to bottom on a tiny store of every kind and shows that kind's
+tables and figures, each figure once."""
 
 from pathlib import Path
 
@@ -6,23 +7,49 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-from pipeline.sweep import run
+from pipeline.plots import figures
+from pipeline.results import open_results
+from pipeline.tables import build_tables
 
-from .test_sweep import TINY, app_for
+from .tiny_stores import KINDS, tiny_store
 
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "analysis.ipynb"
 
+#: a column or name that only the right tables of each kind have
+EXPECTED = {
+    "noise": ("mse_noisy", "noise_crb"),
+    "ranges": ("reduced_lower", "ranges_tables_1_3"),
+    "identify": ("fit%_high", "identify_fits"),
+    "experimental": ("cross_over_own", "two_step"),
+    "diagnose": ("held-out gap", "diagnose_fits"),
+}
+
 
 @pytest.mark.slow
-def test_notebook_executes_on_a_tiny_store(tmp_path, monkeypatch):
-    run(app_for(["+sweep=noise", "cluster=sync", *TINY], tmp_path), progress=False)
-    monkeypatch.setenv("PIPELINE_RESULTS", str(tmp_path))
+@pytest.mark.parametrize("kind", KINDS)
+def test_notebook_shows_the_tables_and_figures_of_each_kind_of_store(kind, tmp_path_factory, monkeypatch):
+    folder = tiny_store(kind, tmp_path_factory)
+    monkeypatch.setenv("PIPELINE_RESULTS", str(folder))
     nb = nbformat.read(NOTEBOOK, as_version=4)
     NotebookClient(
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
     ).execute()
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
-    assert not [o for o in outputs if o.get("output_type") == "error"]
-    table_html = "".join(o.get("data", {}).get("text/html", "") for o in outputs)
-    assert "mse_noisy" in table_html and "floor" in table_html
-    assert any("image/png" in o.get("data", {}) for o in outputs)
+    errors = [o for o in outputs if o.get("output_type") == "error"]
+    assert not errors, errors[0].get("evalue")
+    html = "".join(o.get("data", {}).get("text/html", "") for o in outputs)
+    text = html + "".join(o.get("data", {}).get("text/markdown", "") for o in outputs)
+    column, table = EXPECTED[kind]
+    assert column in text and table in text
+    if kind != "noise":  # a ranges or fits store must not be shown as a one-row Table 4
+        assert "mse_noisy" not in html
+    ds = open_results(folder)
+    for name in build_tables(ds):
+        assert f"### {name}" in text
+    # every figure of the store, each exactly once
+    names = [name for name, _ in figures(ds)]
+    assert names
+    pngs = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(pngs) == len(names)
+    for name in names:
+        assert text.count(f"**{name}**") == 1
