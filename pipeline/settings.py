@@ -16,7 +16,9 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``."""
+    """The model and its search box. ``free[i]`` False fixes parameter ``i`` at ``reference[i]``;
+    ``scale[i]`` is ``"linear"`` or ``"log"`` (DE searches ln|p|, :mod:`pipeline.search`); empty: all
+    linear."""
 
     name: str
     param_names: tuple[str, ...]
@@ -24,6 +26,7 @@ class ModelConfig:
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     free: tuple[bool, ...]
+    scale: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,10 @@ class DEConfig:
     CR: float = 0.9
     strategy: str = "rand1bin"
     penalty: bool = True
+    #: refine DE's best by bounded least squares on the same objective (pipeline/polish.py)
+    polish: bool = False
+    #: the refinement's budget of residual evaluations (Jacobians not counted)
+    polish_max_nfev: int = 200
 
 
 @dataclass(frozen=True)

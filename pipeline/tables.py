@@ -16,7 +16,7 @@ import pandas as pd
 import xarray as xr
 
 from pipeline.noise import mse_floor
-from pipeline.results import final_summary
+from pipeline.results import final_estimate
 
 PARAMS = ("m", "c", "alpha", "beta", "A")
 
@@ -68,8 +68,10 @@ SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_p
 
 def summarize(ds: xr.Dataset) -> xr.Dataset:
     """The per-run summary every table and figure reads, in memory: run coordinates, each run's final
-    estimate ``estimate (run, param)`` and its cost ``cost (run)`` (eq. 8 MSE in percent, penalty
-    included), and the small per-run variables of :data:`SUMMARY_VARIABLES` present in the store.
+    estimate ``estimate (run, param)``, its cost ``cost (run)`` (the fitted eq. 8 MSE in percent,
+    penalty included) and whether it is the refined one, ``polished (run)``
+    (:func:`pipeline.results.final_estimate`), and the small per-run variables of
+    :data:`SUMMARY_VARIABLES` present in the store.
 
     Parameters
     ----------
@@ -78,9 +80,9 @@ def summarize(ds: xr.Dataset) -> xr.Dataset:
     """
     if "estimate" in ds and "cost" in ds:
         return ds
-    fin = final_summary(ds)
-    out = fin[[v for v in SUMMARY_VARIABLES if v in fin]]
-    return out.assign(estimate=fin.best_params, cost=fin.best_cost).drop_vars("generation", errors="ignore")
+    fin = final_estimate(ds)
+    small = ds[[v for v in SUMMARY_VARIABLES if v in ds]]
+    return small.assign(estimate=fin.final_params, cost=fin.final_cost, polished=fin.polished).load()
 
 
 def diverged(summary: xr.Dataset) -> np.ndarray:
@@ -217,7 +219,7 @@ def noise_tables(ds: xr.Dataset, study: str) -> dict[str, pd.DataFrame]:
             s,
             sel,
             f"Parameter columns: the lowest-cost run of the {_seeds_phrase(table.runs)} at each NSR level"
-            " (DE final estimate); mse_noisy: its eq. 8 MSE against the noisy reference (what DE"
+            " (each run's final estimate); mse_noisy: its eq. 8 MSE against the noisy reference (what DE"
             " minimised), mse_clean: against the noise-free response"
             + ("; floor = 100 r^2/(1+r^2), r = NSR/100" if kind == "output" else "")
             + f"; err_*_%: its error against the reference; on_edge: its parameters within"
@@ -346,13 +348,24 @@ def build_tables(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> dict[s
                     " sqrt(sigma^2 [(S^T S)^-1]_jj) at the reference, sigma = NSR/100 std(clean);"
                     " robust_*: 1.4826 MAD; ratio = spread / bound."
                 )
-                crb.attrs["compact"] = ["runs", *[c for c in crb if c.endswith("ratio")]]
+                crb.attrs["compact"] = [
+                    "runs",
+                    *[c for c in crb if c.endswith("_ratio") and "_robust" not in c],
+                ]
                 tables[f"{study}_crb"] = crb
     linear = fits.get("linear")
     if linear is not None and {"low", "high"} <= set(linear.index):
         tables["table5"] = table5(linear)
         if "boucwen" in fits:
             tables["two_step"] = two_step_summary(linear, fits["boucwen"])
+    polish = polish_table(ds)
+    if not polish.empty:
+        polish.attrs["note"] = (
+            "DE alone (*_de) against DE followed by the local refinement (de.polish=true, *_final: the"
+            " run's final estimate) on the same runs; polished_share: share of runs whose refined vector"
+            " lowered DE's best cost; medians over the group's runs, MSE in % (fitted cost)."
+        )
+        tables["polish"] = polish
     return tables
 
 
@@ -366,15 +379,21 @@ def markdown(table: pd.DataFrame, columns: Sequence[str] | None = None) -> str:
 
 def terminal_view(table: pd.DataFrame, name: str) -> str:
     """A view that fits a terminal: the table's ``compact`` columns (else every column that is not a
-    paper figure, spread or error), its note, and where the full table is."""
+    paper figure, spread or error; ``diverged`` only when a run diverged) as plain text with 4
+    significant digits, and where the full table is."""
     compact = table.attrs.get("compact") or [
         c for c in table.columns if not (c.endswith("_paper") or c.startswith(("std_", "err_")))
     ]
-    compact = [c for c in compact if c in table.columns]
+    compact = [c for c in compact if c in table.columns and not (c == "diverged" and not table[c].any())]
+    view = table[compact]
+    if view.index.nlevels > 1:
+        view = view.reset_index()
+    text = (
+        f"### {name}\n{view.to_string(float_format=lambda v: f'{v:.4g}', index=table.index.nlevels == 1)}\n"
+    )
     hidden = len(table.columns) - len(compact)
-    text = f"### {name}\n\n{markdown(table, compact)}\n"
     if hidden:
-        text += f"({hidden} more columns in tables/{name}.md and .csv)\n"
+        text += f"({hidden} more column{'s' if hidden > 1 else ''} in tables/{name}.md and .csv)\n"
     return text
 
 
@@ -471,7 +490,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
     table.attrs["note"] = _note(
         s,
         sel,
-        f"Per fit, the lowest-cost run of its {_seeds_phrase(table.seeds)} (DE final estimate):"
+        f"Per fit, the lowest-cost run of its {_seeds_phrase(table.seeds)} (each run's final estimate):"
         " parameter columns, on_edge (parameters within"
         f" {EDGE_TOL:.1%} of the box width of a search bound), best_cost (the fitted cost: eq. 8 MSE"
         " summed over the fitted experiments, + penalty); per experiment E: mse_E (eq. 8, %), fit%_E"
@@ -593,4 +612,49 @@ def de_settings_table(ds: xr.Dataset, study: str, target: float = SUCCESS_MSE) -
         " target = population size x (first generation below target + 1), over the successful seeds;"
         " final_mse_median: median over the seeds of the final estimate's MSE (%).",
     )
+    return table
+
+
+def polish_table(ds: xr.Dataset) -> pd.DataFrame:
+    """DE alone against DE followed by the local refinement (``de.polish=true``), on the same runs.
+
+    Each refined run holds both stages: DE's best (its cost, ``n_evals`` members, its wall time
+    ``wall_time - polish_wall_time``) and the final estimate after refinement
+    (:func:`pipeline.results.final_estimate`: ``n_evals + polish_n_evals`` members, ``wall_time``).
+    Per group of runs (study, noise kind, NSR, stage and fit, where the store has them): the number
+    of runs, the share whose final estimate is the refined one, and for each stage the median
+    evaluations and wall time, and the median and best fitted MSE (eq. 8 summed over the fitted
+    experiments, percent). Runs that were not refined are left out; empty when none was.
+    """
+    cols = [c for c in ("study", "noise_kind", "nsr", "stage", "fitted_on", "experiment") if c in ds.coords]
+    done = np.isfinite(np.asarray(ds["polish_status"].values, dtype=float)) if "polish_status" in ds else []
+    if not np.any(done):
+        return pd.DataFrame()
+    sub = ds.isel(run=np.flatnonzero(done))
+    fin = final_estimate(sub)
+    frame = pd.DataFrame({c: sub[c].values for c in cols})
+    frame["polished"] = fin.polished.values
+    frame["evals_de"] = sub.n_evals.values.astype(float)
+    frame["evals_total"] = frame["evals_de"] + sub.polish_n_evals.values
+    frame["wall_de_s"] = sub.wall_time.values - sub.polish_wall_time.values
+    frame["wall_total_s"] = sub.wall_time.values
+    frame["mse_de"] = fin.de_cost.values
+    frame["mse_final"] = fin.final_cost.values
+    groups = frame.groupby(cols, sort=False) if cols else frame.groupby(np.zeros(len(frame)))
+    table = groups.agg(
+        runs=("polished", "size"),
+        polished_share=("polished", "mean"),
+        evals_de=("evals_de", "median"),
+        evals_total=("evals_total", "median"),
+        wall_de_s=("wall_de_s", "median"),
+        wall_total_s=("wall_total_s", "median"),
+        mse_de_median=("mse_de", "median"),
+        mse_final_median=("mse_final", "median"),
+        mse_de_best=("mse_de", "min"),
+        mse_final_best=("mse_final", "min"),
+    )
+    # a column that is the same for every group says nothing here
+    flat = [n for n in table.index.names if n is not None and table.index.get_level_values(n).nunique() == 1]
+    if 0 < len(flat) < table.index.nlevels:
+        table = table.droplevel(flat)
     return table
