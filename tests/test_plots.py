@@ -1,0 +1,165 @@
+"""Figures: the residual analysis against a slow reference and its null distribution, and every
+figure of every kind of store labelled with units, legible (no overlapping tick labels) and built
+from the runs the tables name."""
+
+import itertools
+
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+from pipeline.plots import figures, frf_name, residual_correlations, residual_figure
+from pipeline.results import open_results
+
+from .tiny_stores import KINDS, tiny_store
+
+
+def slow_correlations(u, e, max_lag):
+    """Textbook sums, one lag at a time."""
+    u, e = u - u.mean(), e - e.mean()
+    n = len(e)
+    auto = [sum(e[t] * e[t + k] for t in range(n - k)) / sum(e * e) for k in range(max_lag + 1)]
+    cross = []
+    for k in range(-max_lag, max_lag + 1):
+        pairs = [(t, t + k) for t in range(n) if 0 <= t + k < n]
+        cross.append(sum(u[a] * e[b] for a, b in pairs) / np.sqrt(sum(u * u) * sum(e * e)))
+    return np.array(auto), np.array(cross)
+
+
+def ar1(n, phi, rng):
+    x = np.zeros(n)
+    w = rng.standard_normal(n)
+    for t in range(1, n):
+        x[t] = phi * x[t - 1] + w[t]
+    return x
+
+
+def test_residual_correlations_match_the_textbook_sums():
+    rng = np.random.default_rng(3)
+    u, e = rng.standard_normal(300) + 0.5, ar1(300, 0.6, rng)
+    r = residual_correlations(u, e, max_lag=7)
+    auto, cross = slow_correlations(u, e, 7)
+    np.testing.assert_allclose(r["auto"], auto, rtol=1e-12)
+    np.testing.assert_allclose(r["cross"], cross, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(r["cross_lags"], np.arange(-7, 8))
+    np.testing.assert_allclose(r["auto_bound"], 2.5758293 / np.sqrt(300), rtol=1e-6)
+
+
+def test_the_bounds_hold_their_confidence_under_the_null_and_catch_what_they_should():
+    rng = np.random.default_rng(5)
+    n, reps, phi = 1000, 200, 0.8
+    outside_auto, outside_cross = [], []
+    for _ in range(reps):
+        u = ar1(n, phi, rng)  # a coloured input: the cross bound must widen, sqrt(P) > 1
+        r_white = residual_correlations(u, rng.standard_normal(n), max_lag=20, confidence=0.95)
+        outside_auto.append(np.abs(r_white["auto"][1:]) > r_white["auto_bound"])
+        r_col = residual_correlations(u, ar1(n, phi, rng), max_lag=20, confidence=0.95)
+        outside_cross.append(np.abs(r_col["cross"]) > r_col["cross_bound"])
+    # 5 % of lags outside under the null, for the white residual and for a coloured one independent of
+    # a coloured input (there P = (1 + phi^2) / (1 - phi^2) = 4.6, so the bound is 2.1x wider)
+    assert 0.035 < np.mean(outside_auto) < 0.065
+    assert 0.03 < np.mean(outside_cross) < 0.07
+    np.testing.assert_allclose(
+        r_col["cross_bound"] * np.sqrt(n) / 1.96, np.sqrt((1 + phi**2) / (1 - phi**2)), rtol=0.25
+    )
+    # a residual that follows the input 3 samples late, and one with memory, are caught
+    u = rng.standard_normal(2000)
+    late = np.roll(u, 3) + 0.5 * rng.standard_normal(2000)
+    r = residual_correlations(u, late, max_lag=10)
+    assert (
+        r["cross_lags"][np.argmax(np.abs(r["cross"]))] == 3
+        and np.abs(r["cross"]).max() > 5 * r["cross_bound"]
+    )
+    r = residual_correlations(u, ar1(2000, 0.7, rng), max_lag=10)
+    np.testing.assert_allclose(r["auto"][1], 0.7, atol=0.05)
+
+
+def test_residual_figure_draws_one_column_per_record():
+    rng = np.random.default_rng(0)
+    fig = residual_figure(
+        {
+            "a": (rng.standard_normal(200), rng.standard_normal(200)),
+            "b": (np.ones(5), np.array([1, np.nan, 0, 0, 0.0])),
+        },
+        title="t",
+    )
+    axes = fig.axes
+    assert len(axes) == 4
+    assert "autocorrelation" in axes[0].get_ylabel() and "cross-correlation" in axes[2].get_ylabel()
+    assert any("not finite" in t.get_text() for t in axes[1].texts)
+
+
+def tick_overlaps(fig) -> list[str]:
+    """Pairs of tick labels of one axis that overlap once drawn."""
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    bad = []
+    for ax in fig.axes:
+        if not ax.get_visible() or not ax.axison:
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            boxes = [
+                t.get_window_extent(renderer)
+                for t in axis.get_ticklabels()
+                if t.get_visible() and t.get_text()
+            ]
+            for a, b in itertools.pairwise(boxes):
+                if a.overlaps(b):
+                    bad.append(f"{ax.get_title()!r} {axis.axis_name}")
+    return bad
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_figure_has_units_on_its_axes_and_legible_ticks(kind, tmp_path_factory):
+    ds = open_results(tiny_store(kind, tmp_path_factory))
+    made = dict(figures(ds))
+    assert made
+    for name, fig in made.items():
+        for ax in fig.axes:
+            if not ax.axison:
+                continue
+            for label in (ax.get_xlabel(), ax.get_ylabel()):
+                # a label says its unit, "(-)" when there is none; "units not recorded" never for these stores
+                assert (
+                    not label
+                    or ("(" in label and "not recorded" not in label)
+                    or label in ("generation", "stage")
+                ), (name, label)
+        assert not tick_overlaps(fig), (name, tick_overlaps(fig))
+    if kind in ("identify", "diagnose"):
+        assert {n.split("_", 1)[1] for n in made} >= {"overlay", "frf", "residuals"}
+        frf = made[f"{ds.study.values[0]}_frf"]
+        assert "receptance" in frf.get_suptitle() and frf.axes[0].get_ylabel() == "|H1| (m / N)"
+    if kind == "experimental":
+        assert frf_name(ds) == "transmissibility" and made["linear_frf"].axes[0].get_ylabel() == "|H1| (-)"
+        assert "boucwen_hysteresis" in made
+    if kind == "noise":
+        overlay = made["noise_output_overlay"]
+        assert overlay.axes[0].get_ylabel() == "displacement (m)" and "s record" in overlay.get_suptitle()
+        scatter = made["noise_output_scatter"]
+        assert scatter.axes[0].get_xlabel() == "NSR (%)" and scatter.axes[0].get_ylabel() == "m (kg)"
+        assert "reference" in [t.get_text() for t in scatter.axes[0].get_legend().get_texts()]
+        ref, fit = made["noise_output_hysteresis"].axes[0].get_lines()[:2]
+        assert ref.get_label() == "reference" and fit.get_label() == "identified"
+        assert ref.get_linewidth() >= 2 * fit.get_linewidth() and ref.get_linestyle() != fit.get_linestyle()
+
+
+@pytest.mark.slow
+def test_figures_draw_the_runs_the_tables_name(tmp_path_factory):
+    from pipeline.tables import build_tables
+
+    ds = open_results(tiny_store("identify", tmp_path_factory))
+    table = build_tables(ds)["identify_fits"]
+    fig = dict(figures(ds))["identify_overlay"]
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles[0] == "fit all on low (own)" and len(titles) == len(table) * ds.sizes["experiment"]
+    # the model line is the prediction of the table's lowest-cost vector
+    from pipeline.models import get_model
+
+    est = table.loc["all", ["m", "c", "k"]].to_numpy(float)
+    u = ds.data_input.sel(experiment="low").values
+    pred = get_model("linear").simulate(est, u, float(ds.attrs["dt"]))
+    x, y = fig.axes[0].get_lines()[1].get_data()
+    start = round(x[0] / float(ds.attrs["dt"]))
+    np.testing.assert_allclose(y, pred[start : start + len(y)], rtol=1e-12)
