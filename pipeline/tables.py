@@ -63,7 +63,7 @@ EDGE_TOL = 1e-3
 #: run status of a run whose DE diverged (every member's simulation blew up)
 DIVERGED = "diverged"
 #: per-run variables small enough to hold in memory for every table and figure
-SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_percent")
+SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_percent", "rmse")
 
 
 def summarize(ds: xr.Dataset) -> xr.Dataset:
@@ -473,7 +473,9 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         row["on_edge"] = on_edge(s, i, names) if i is not None else ""
         row.update({f"mse_{e}": float(v) for e, v in zip(labels, mse[j], strict=True)})
         row.update({f"fit%_{e}": float(v) for e, v in zip(labels, fit_pct[j], strict=True)})
-        if variances:
+        if "rmse" in s:  # stored by the run over its scored samples (steady state, score window)
+            row.update({f"rmse_{e}": float(v) for e, v in zip(labels, s.rmse.values[j], strict=True)})
+        elif variances:
             row.update(
                 {
                     f"rmse_{e}": float(np.sqrt(v / 100 * variances[e]))

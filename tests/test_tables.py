@@ -280,3 +280,37 @@ def test_files_hold_the_full_table_and_the_terminal_a_compact_one(tmp_path_facto
     assert len(header) <= 12 and max(len(line) for line in view.splitlines()) <= 130
     assert "mse_clean" in header and "on_edge" in header and "std_m" not in header
     assert "more columns in tables/noise_output.md" in view
+
+
+class Computes:
+    """Counts the dask graphs computed while it is active."""
+
+    def __enter__(self):
+        from dask.callbacks import Callback
+
+        self.n = 0
+        outer = self
+
+        class Count(Callback):
+            def _start(self, dsk):
+                outer.n += 1
+
+        self._cb = Count()
+        self._cb.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._cb.__exit__(*exc)
+
+
+@pytest.mark.parametrize("kind", ["noise", "identify"])
+def test_tables_read_the_lazy_store_a_bounded_number_of_times(kind, tmp_path_factory):
+    ds = open_results(tiny_store(kind, tmp_path_factory))
+    copy = ds.assign_coords(run=[f"{k}/copy" for k in ds.run.values])
+    doubled = xr.concat([ds, copy], dim="run", data_vars="minimal", coords="minimal", compat="override")
+    with Computes() as once:
+        build_tables(ds)
+    with Computes() as twice:
+        build_tables(doubled)
+    # reads per variable, not per run or per table row: twice the runs, the same number of reads
+    assert twice.n == once.n < 20
