@@ -410,7 +410,7 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False)
     n_win = round(WINDOW_S * fs)
-    spans = set()
+    spans: dict[str, list[str]] = {}  # the window shown, and the experiments shown over it
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
             _, y, p = per_exp[e]
@@ -419,12 +419,19 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
             axes[r, c].plot(t, y[mid : mid + n_win], **REFERENCE_STYLE, label="measured")
             axes[r, c].plot(t, p[mid : mid + n_win], **FIT_STYLE, label="model")
             axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
-            spans.add(f"{e}: t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of {len(y) / fs:.3g} s")
+            if r == 0:
+                total = f"{len(y) / fs:.3g} s"
+                part = "the whole" if len(t) == len(y) else f"t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of the"
+                spans.setdefault(f"{part} {total}", []).append(e)
         axes[r, 0].set_ylabel(signal_label(ds, "output"), fontsize=8)
     axes[0, 0].legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(f"{title}\nwindows: " + "; ".join(sorted(spans)), fontsize=10)
+    shown = "; ".join(
+        f"{', '.join(labels)}: {span} record{'s' if len(labels) > 1 else ''}"
+        for span, labels in spans.items()
+    )
+    fig.suptitle(f"{title}\nshown: {shown}", fontsize=10)
     return fig
 
 

@@ -485,7 +485,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         if ok.size > 1:
             row.update({f"std_{p}": float(s.estimate.sel(param=p).values[ok].std(ddof=1)) for p in names})
             row.update(
-                {f"std_mse_{e}": float(v) for e, v in zip(labels, mse[ok].std(axis=0, ddof=1), strict=True)}
+                {f"std_mse_{e}": v for e, v in zip(labels, _finite_std(mse[ok]), strict=True)}
             )
         rows.append(row)
     table = pd.DataFrame(rows).set_index("fit")
@@ -505,6 +505,15 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         or c.startswith(("mse_", "fit%_"))
     ]
     return table
+
+
+def _finite_std(x: np.ndarray) -> np.ndarray:
+    """Std (ddof=1) along the runs of the finite entries (a seed whose prediction of an experiment
+    diverged has an infinite MSE there), NaN where fewer than two are finite."""
+    x = np.where(np.isfinite(x), x, np.nan)
+    n = np.sum(np.isfinite(x), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 1, np.nanstd(x, axis=0) * np.sqrt(n / np.maximum(n - 1, 1)), np.nan)
 
 
 def table5(fits: pd.DataFrame) -> pd.DataFrame:
