@@ -19,20 +19,13 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 from scipy import signal, stats
 
 from pipeline.models import get_model
+from pipeline.schema import KIND_UNITS
 from pipeline.tables import fit_labels, groups, lowest_cost, study_kinds, summarize
 
 #: seconds of record shown in time-domain overlays
 WINDOW_S = 2.0
 #: seconds of record drawn in hysteresis loops: longer records only overdraw the same loops
 LOOP_WINDOW_S = 4.0
-#: SI units of each signal kind, for simulated records (which are in SI by construction)
-KIND_UNITS = {
-    "force": "N",
-    "displacement": "m",
-    "velocity": "m/s",
-    "acceleration": "m/s^2",
-    "base_acceleration": "m/s^2",
-}
 #: the frequency-response function of an (input kind, output kind) pair
 FRF_NAMES = {
     ("force", "displacement"): "receptance",
@@ -45,7 +38,7 @@ FRF_NAMES = {
 }
 #: SI units of the parameters of the force-driven simulated models (paper eq. 11 and the linear
 #: oscillator): z is a force, so alpha and beta are per metre per newton
-PARAM_UNITS = {"m": "kg", "c": "N s/m", "k": "N/m", "A": "N/m", "alpha": "1/(m N)", "beta": "1/(m N)"}
+PARAM_UNITS = {"m": "kg", "c": "N s m-1", "k": "N m-1", "A": "N m-1", "alpha": "m-1 N-1", "beta": "m-1 N-1"}
 #: styles that tell a reference from a fit in black and white: a broad pale band under a thin line
 REFERENCE_STYLE = {"color": "0.55", "lw": 2.6, "alpha": 0.6, "solid_capstyle": "round"}
 FIT_STYLE = {"color": "tab:red", "lw": 1.0, "ls": "--"}
@@ -93,14 +86,14 @@ def signal_kinds(ds: xr.Dataset) -> tuple[str, str]:
 
 
 def signal_units(ds: xr.Dataset, which: str) -> str:
-    """Units of the store's ``which`` ("input" or "output") records: as the store records them
-    (variable ``units``, or the dataset's ``input_units``/``output_units``), SI for simulated
-    records, else "units not recorded"."""
+    """Units of the store's ``which`` ("input" or "output") records: those the dataset declares
+    (``input_units``/``output_units``), else the variable's CF ``units``, SI by kind for simulated
+    records (:data:`pipeline.schema.KIND_UNITS`), else "units not recorded"."""
+    if ds.attrs.get(f"{which}_units"):
+        return str(ds.attrs[f"{which}_units"])
     for var in (f"data_{which}", which):
         if var in ds and ds[var].attrs.get("units"):
             return str(ds[var].attrs["units"])
-    if ds.attrs.get(f"{which}_units"):
-        return str(ds.attrs[f"{which}_units"])
     if "data_output" not in ds:
         return KIND_UNITS[signal_kinds(ds)[0 if which == "input" else 1]]
     return "units not recorded"
@@ -562,8 +555,8 @@ def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tu
 
 
 def _diagnose_pair(s: xr.Dataset, preds: dict, nominal: str) -> dict:
-    """Of a diagnosis's fits, the nominal model's lowest-cost one and the lowest-cost fit of another
-    model on the same experiments."""
+    """Of a diagnosis's fits, the nominal model's lowest-cost one on the most experiments and the
+    lowest-cost fit of another model on the same experiments."""
     best = {}
     for fit, at in groups(fit_labels(s), sort=False).items():
         i = lowest_cost(s, at)
@@ -572,7 +565,8 @@ def _diagnose_pair(s: xr.Dataset, preds: dict, nominal: str) -> dict:
     base = [f for f, (m, _, _) in best.items() if m == nominal]
     if not base:
         return {}
-    b = min(base, key=lambda f: best[f][2])
+    # on the most experiments (the diagnosis's training set), not a one-experiment probe
+    b = min(base, key=lambda f: (-len(best[f][1].split("+")), best[f][2]))
     rivals = [f for f, (m, on, _) in best.items() if m != nominal and on == best[b][1]]
     pair = [b] + ([min(rivals, key=lambda f: best[f][2])] if rivals else [])
     return {f: preds[f] for f in pair}

@@ -63,6 +63,8 @@ class RunSpec:
     de_setting: str = ""
     #: per parameter "linear" or "log" (DE's search coordinates, pipeline/search.py); empty: all linear
     scale: tuple[str, ...] = ()
+    #: name of the fit of a ``fits`` study, else ""
+    fit: str = ""
 
 
 def simulated_record(spec: RunSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ diverged) and ``compact``, the columns of the terminal view (:func:`terminal_vie
 writes the full table as Markdown and CSV.
 """
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import xarray as xr
 
 from pipeline.noise import mse_floor
 from pipeline.results import final_estimate
+from pipeline.schema import STATUS_DIVERGED
 
 PARAMS = ("m", "c", "alpha", "beta", "A")
 
@@ -60,8 +62,6 @@ PAPER_RANGES = {
 
 #: an estimate closer to a search bound than this share of the box width is flagged as on the edge
 EDGE_TOL = 1e-3
-#: run status of a run whose DE diverged (every member's simulation blew up)
-DIVERGED = "diverged"
 #: per-run variables small enough to hold in memory for every table and figure
 SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_percent", "rmse")
 
@@ -89,16 +89,17 @@ def diverged(summary: xr.Dataset) -> np.ndarray:
     """Runs whose DE diverged (status, or no finite cost): left out of every best run and spread."""
     bad = ~np.isfinite(summary.cost.values)
     if "status" in summary.coords:
-        bad |= summary.status.values == DIVERGED
+        bad |= summary.status.values == STATUS_DIVERGED
     return bad
 
 
 def fit_labels(summary: xr.Dataset) -> np.ndarray:
-    """The fit each run belongs to: the ``fit`` coordinate, or for stores written before it existed
-    the run key ``study/FIT/seed=NNNN`` without its study and seed."""
-    if "fit" in summary.coords:
-        return summary.fit.values.astype(str)
-    return np.array(["/".join(str(k).split("/")[1:-1]) for k in summary.run_key.values])
+    """The fit each run belongs to: the ``fit`` coordinate of a ``fits`` study. A diagnosis names
+    its fits by their job keys instead (``baseline/linear/s0``: the fit, then the seed), so where
+    ``fit`` is empty the key without its seed segment is the fit."""
+    keys = summary.run_key.values.astype(str)
+    fits = summary.fit.values.astype(str) if "fit" in summary.coords else np.full(keys.shape, "")
+    return np.array([f or re.sub(r"/(s|seed=)\d+$", "", k) for f, k in zip(fits, keys, strict=True)])
 
 
 def study_kinds(ds: xr.Dataset) -> dict[str, str]:
@@ -484,9 +485,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
             )
         if ok.size > 1:
             row.update({f"std_{p}": float(s.estimate.sel(param=p).values[ok].std(ddof=1)) for p in names})
-            row.update(
-                {f"std_mse_{e}": v for e, v in zip(labels, _finite_std(mse[ok]), strict=True)}
-            )
+            row.update({f"std_mse_{e}": v for e, v in zip(labels, _finite_std(mse[ok]), strict=True)})
         rows.append(row)
     table = pd.DataFrame(rows).set_index("fit")
     table.attrs["note"] = _note(
