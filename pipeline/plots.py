@@ -48,7 +48,7 @@ def save_figure(fig: Figure, path: Path) -> Path:
     """Write ``fig`` as PNG at ``path`` (folders created) and return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=110)  # the constrained layout already fits the labels: no second draw
     return path
 
 
@@ -248,6 +248,8 @@ def scatter(ds: xr.Dataset, group: str, title: str, *, summary: xr.Dataset | Non
             ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.set_ylabel(_param_label(ds, p))
         ax.set_xlabel("NSR (%)" if group == "nsr" else group)
+        if group == "stage":
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[0].legend(fontsize=7)
     fig.suptitle(title)
     return fig
