@@ -249,6 +249,9 @@ def synthetic_noise_store(force: np.ndarray, levels, seeds: int, rng: np.random.
         {
             "best_params": (("run", "generation", "param"), np.repeat(best[:, None], n_gen, axis=1)),
             "best_cost": (("run", "generation"), np.ones((n_runs, n_gen))),
+            # the final estimate tables use (pipeline.results.final_estimate): a one-member population
+            "final_population": (("run", "member", "param"), best[:, None]),
+            "final_costs": (("run", "member"), np.ones((n_runs, 1))),
             "true_params": (("run", "param"), np.tile(LINEAR_TRUE, (n_runs, 1))),
             "input": (("run", "time"), np.tile(force, (n_runs, 1))),
             "clean": (("run", "time"), np.tile(clean, (n_runs, 1))),
