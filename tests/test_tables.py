@@ -314,3 +314,22 @@ def test_tables_read_the_lazy_store_a_bounded_number_of_times(kind, tmp_path_fac
         build_tables(doubled)
     # reads per variable, not per run or per table row: twice the runs, the same number of reads
     assert twice.n == once.n < 20
+
+
+def test_tables_take_the_refined_estimate_and_compare_it_with_de_alone(tmp_path_factory):
+    folder = tiny_store("polish", tmp_path_factory)
+    ds = raw(folder)
+    tables = build_tables(open_results(folder))
+    polish = tables["polish"]
+    assert "de.polish" in polish.attrs["note"] and (polish.mse_final_best <= polish.mse_de_best).all()
+    table = tables["noise_output"]
+    names = [str(p) for p in ds.param.values]
+    for nsr, row in table.iterrows():
+        at = np.flatnonzero(ds.nsr.values == nsr)
+        de_cost = ds.final_costs.values[at].min(axis=1)
+        final = np.where(ds.polish_cost.values[at] < de_cost, ds.polish_cost.values[at], de_cost)
+        i = at[np.argmin(final)]
+        refined = ds.polish_cost.values[i] < ds.final_costs.values[i].min()
+        est = ds.polish_params.values[i] if refined else ds.best_params.values[i, -1]
+        np.testing.assert_array_equal(row[names].to_numpy(float), est)
+        assert row.mse_noisy == final.min()

@@ -22,6 +22,14 @@ SWEEPS = {
         "sweep.studies.noise.levels=[1,10,100]",
         *FAST_DE,
     ],
+    "polish": [
+        "+sweep=noise",
+        "sweep.seeds=2",
+        "data.n_samples=200",
+        "sweep.studies.noise.levels=[0,10]",
+        "de.polish=true",
+        *FAST_DE,
+    ],
     "ranges": ["+sweep=ranges", "sweep.seeds=4", "data.n_samples=200", *FAST_DE],
     "de_settings": [
         "+sweep=de_settings",
