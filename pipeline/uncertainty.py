@@ -111,7 +111,7 @@ import xarray as xr
 
 from pipeline.models import get_model
 from pipeline.models.base import Model
-from pipeline.results import final_summary
+from pipeline.results import final_estimate
 
 #: the relative finite-difference step (see :func:`sensitivity_matrix`)
 REL_STEP = 1e-6
@@ -497,7 +497,8 @@ def crb_table(
     for var in ("input", "clean"):
         if var not in ds:
             raise ValueError(f"the store has no {var!r} records; pass the store itself, not a summary")
-    summary = final_summary(ds)
+    # each run's final estimate (refined where de.polish lowered DE's cost), as every table uses
+    summary = final_estimate(ds).assign(true_params=ds.true_params).load()
     keep = (summary.noise_kind == noise_kind).values
     if study is not None:
         keep &= (summary.study == study).values
@@ -515,7 +516,7 @@ def crb_table(
     model = get_model(str(ds.attrs.get("model", "boucwen")))
     dt = float(ds.attrs["dt"]) if "dt" in ds.attrs else float(np.diff(ds.time.values[:2])[0])
     substeps = int(ds.attrs.get("substeps", 1))
-    records = ds[["input", "clean"]].isel(run=keep).load()  # final_summary keeps the run order
+    records = ds[["input", "clean"]].isel(run=keep).load()  # final_estimate keeps the run order
 
     # sigma = 1 bound per distinct (excitation, truth); the sweep's excitation is usually shared
     unit_cov: dict[bytes, np.ndarray] = {}
@@ -537,7 +538,7 @@ def crb_table(
         sigma = nsr / 100.0 * clean_std[at]
         cov = np.mean([s**2 * unit_cov[run_key[r]] for s, r in zip(sigma, at, strict=True)], axis=0)
         crb = crb_std(cov)
-        est = sub.best_params.values[at][:, free]
+        est = sub.final_params.values[at][:, free]
         spread = est.std(axis=0, ddof=1)
         robust = 1.4826 * np.median(np.abs(est - np.median(est, axis=0)), axis=0)
         row = {"nsr": float(nsr), "runs": int(at.size)}
