@@ -94,8 +94,14 @@ def run_app(app: AppConfig, *, overrides: Sequence[str] = ()) -> None:
     if app.sweep is None:
         _print_single(store_path, app, time.perf_counter() - start)
     else:
-        from pipeline.report import build_reports
+        from pipeline.report import write_figures, write_tables
+        from pipeline.tables import summarize
 
-        build_reports(app.output_dir, print_tables=True)
+        # tables first: they are what the user waits for; the figures follow the timing line
+        ds = open_results(store_path)
+        summary = summarize(ds)
+        write_tables(ds, app.output_dir, print_tables=True, summary=summary)
+        print(f"{app.sweep.name}: tables in {time.perf_counter() - start:.1f} s", flush=True)
+        write_figures(ds, app.output_dir, summary=summary)
         print(f"{app.sweep.name}: done in {time.perf_counter() - start:.1f} s")
     print(f"Output folder: {app.output_dir.resolve()}")
