@@ -43,6 +43,7 @@ from numba import njit
 
 from pipeline.de import differential_evolution
 from pipeline.models import _kernels, boucwen
+from pipeline.objective import summed_cost
 
 #: flops of one RK4 step of eq. 11 as the kernel writes it (``_kernels._bw_rk4_folded``; a
 #: multiply-add counts 2, abs 0): four right-hand sides of 11 (g = f - c v - z: 3;
@@ -458,25 +459,39 @@ def section_compile(ctx: Context) -> None:
 
 
 def _padded_kernel_cost(u: np.ndarray, ref: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """The fused population kernel with nothing around it but the padding and eq. 8's scaling: the
-    floor any cost wrapper can reach."""
-    norm = u.size * float(np.var(ref))
-    bufs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    """The population integrator ``boucwen.cost`` calls, with nothing around it but the padded
+    parameter table and eq. 8's scaling: the floor any cost wrapper can reach (and the same numbers
+    bit for bit, so that a DE run on it is the same run)."""
+    prepared = boucwen.MODEL.prepare(u, DT, ref=ref)
+    return lambda pop: _scaled(prepared, _table_sse(prepared, prepared._table(pop)[0])[: pop.shape[0]])
 
-    def cost(pop: np.ndarray) -> np.ndarray:
-        n = pop.shape[0]
-        if n not in bufs:
-            width = n + (-n % _kernels.LANES)
-            bufs[n] = (np.empty((5, width)), np.empty(width))
-        pt, sse = bufs[n]
-        pt[:, :n] = pop.T
-        pt[:, n:] = pop[-1:].T
-        _kernels.boucwen_sse_population(pt, u, ref, DT, 1, sse)
-        out = 100.0 * sse[:n] / norm  # as pipeline.models.base.mse_from_sse rounds it
-        out[~np.isfinite(out)] = np.inf
-        return out
 
-    return cost
+def _table_sse(prepared, q: np.ndarray) -> np.ndarray:
+    """The family kernel alone on a ready parameter table ``q``: the cost kernel a run's time is
+    compared with."""
+    sse = np.empty(q.shape[1])
+    dead = np.empty(q.shape[1], dtype=np.int64)
+    prepared.family.kernel(
+        q,
+        prepared.st,
+        prepared.us,
+        prepared.ref,
+        prepared._none_1d,
+        prepared.h,
+        prepared.substeps,
+        prepared.which,
+        prepared.mode,
+        prepared._none_2d,
+        sse,
+        dead,
+    )
+    return sse
+
+
+def _scaled(prepared, sse: np.ndarray) -> np.ndarray:
+    out = 100.0 * sse / prepared.norm  # as pipeline.models.base.Prepared.cost scales it
+    out[~np.isfinite(out)] = np.inf
+    return out
 
 
 def section_de(ctx: Context) -> None:
@@ -511,23 +526,27 @@ def section_de(ctx: Context) -> None:
     de_run(lambda pop: (seen.append(pop.copy()), boucwen.cost(pop, u, ref, DT))[1])
     same = de_run(kernel_cost)
     assert np.array_equal(same.history.costs, de_run(lambda p: boucwen.cost(p, u, ref, DT)).history.costs)
-    width = pop_size + (-pop_size % _kernels.LANES)
-    padded = [
-        np.ascontiguousarray(np.concatenate([p, np.repeat(p[-1:], width - pop_size, 0)]).T) for p in seen
-    ]
-    sse = np.empty(width)
+    prepared = boucwen.MODEL.prepare(u, DT, ref=ref)
+    tables = [prepared._table(p)[0] for p in seen]
 
     def replay_kernel():
-        for pt in padded:
-            _kernels.boucwen_sse_population(pt, u, ref, DT, 1, sse)
+        for q in tables:
+            _table_sse(prepared, q)
+
+    def replay_prepared():
+        for pop in seen:
+            run_cost(pop)
 
     def replay_wrapper():
         for pop in seen:
             boucwen.cost(pop, u, ref, DT)
 
+    # the cost a sweep's run uses: the record validated and prepared once (pipeline.runner)
+    run_cost = summed_cost(boucwen.MODEL, [u], [ref], DT)
+
     def counted(key: str, pop: np.ndarray) -> np.ndarray:
         evals[key] += pop.shape[0]
-        return boucwen.cost(pop, u, ref, DT)
+        return run_cost(pop)
 
     def ours():
         results["ours"].append(de_run(lambda pop: counted("ours", pop)).best_cost)
@@ -551,13 +570,14 @@ def section_de(ctx: Context) -> None:
         results["scipy"].append(res.fun)
 
     work = pop_size * (generations + 1) * (n - 1)
-    a = Case("ours: pipeline.de.differential_evolution (boucwen.cost)", ours, work)
+    a = Case("ours: pipeline.de.differential_evolution (a run's prepared cost)", ours, work)
     a_floor = Case("ours, with the bare padded kernel as its cost", lambda: de_run(kernel_cost), work)
     b = Case("scipy.optimize.differential_evolution (vectorized)", theirs, work)
     kernel = Case("the run's cost-kernel calls alone (replayed populations)", replay_kernel, work)
-    wrapper = Case("the run's boucwen.cost calls alone (replayed populations)", replay_wrapper, work)
+    wrapper = Case("boucwen.cost (prepares the record on every call), replayed", replay_wrapper, work)
+    prepared_case = Case("the run's prepared cost calls alone (replayed)", replay_prepared, work)
     loop = Case("ours, with a free cost (the DE loop alone)", lambda: de_run(lambda p: p[:, 0]), work)
-    round_robin([a, a_floor, kernel, wrapper, b, loop], max(3, ctx.repeats // 2), 0.0)
+    round_robin([a, a_floor, kernel, prepared_case, wrapper, b, loop], max(3, ctx.repeats // 2), 0.0)
     print(
         f"  population {pop_size}, {generations} generations, N = {n}, F 0.5, CR 0.9, same initial population"
     )
@@ -566,11 +586,12 @@ def section_de(ctx: Context) -> None:
         n_evals = evals[key] // len(results[key])
         line(case.name, ms(case), f"{case.ns:.3g} ns/member-step; {n_evals} members evaluated")
         line("  best MSE found", f"{results[key][-1]:.2e} %")
-    for case in (a_floor, kernel, wrapper, loop):
+    for case in (a_floor, kernel, prepared_case, wrapper, loop):
         line(case.name, ms(case), f"{case.ns:.3g} ns/member-step")
     print("  ratios, side by side (median of per-round ratios):")
     line("one DE run / its cost-kernel time", f"{ratio(a, kernel):.2f} x", "(target <= 1.2 x)")
-    line("  of which the cost wrapper (boucwen.cost / kernel)", f"{ratio(wrapper, kernel):.2f} x")
+    line("  the prepared cost's own calls / kernel", f"{ratio(prepared_case, kernel):.2f} x")
+    line("  boucwen.cost (unprepared, not what a run uses) / kernel", f"{ratio(wrapper, kernel):.2f} x")
     line("  DE run with the bare kernel as cost / kernel", f"{ratio(a_floor, kernel):.2f} x")
     line("  the DE loop alone / kernel", f"{ratio(loop, kernel):.3f} x")
     line("speed-up ours over scipy (whole run)", f"{ratio(b, a):.2f} x")
@@ -653,7 +674,7 @@ def _sweep_once(n_workers: int, overrides: list[str]) -> dict:
 
 
 def section_sweep(ctx: Context) -> None:
-    seeds = 5 if ctx.quick else 20
+    seeds = 5 if ctx.quick else 40  # 320 runs: blocks of 40, as a sweep of hundreds of runs has
     overrides = ["+sweep=noise", f"sweep.seeds={seeds}"]
     n_runs = 8 * seeds
     rounds = 1 if ctx.quick else 2

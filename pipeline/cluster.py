@@ -43,12 +43,25 @@ def warm_up(models: Sequence[str] = ("boucwen",)) -> None:
     """Compile (or load from numba's cache) the kernels of ``models`` before any run needs them."""
     import numpy as np
 
+    from pipeline.de import differential_evolution
     from pipeline.models import get_model
+    from pipeline.sweep import run_block  # noqa: F401  (the task's module, imported once here)
 
     u = np.zeros(16)
     for name in models:
         m = get_model(name)
         m.cost(np.ones((1, m.n_params)), u, np.arange(16.0), 0.004)
+    # the compiled DE loop (its draws and generation step), for every strategy a sweep may use
+    for strategy in ("rand1bin", "best1bin", "jde"):
+        differential_evolution(
+            lambda pop: pop[:, 0] ** 2,
+            np.zeros(2),
+            np.ones(2),
+            pop_size=4,
+            generations=2,
+            rng=0,
+            strategy=strategy,
+        )
 
 
 class SyncExecutor:
