@@ -459,17 +459,34 @@ def section_compile(ctx: Context) -> None:
 
 
 def _padded_kernel_cost(u: np.ndarray, ref: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-    """The population integrator ``boucwen.cost`` calls, with nothing around it but the padded
-    parameter table and eq. 8's scaling: the floor any cost wrapper can reach (and the same numbers
-    bit for bit, so that a DE run on it is the same run)."""
+    """The kernel ``boucwen.cost`` calls (the hand-written fused SSE kernel for this zero-order-hold
+    record), with nothing around it but the padded parameter table and eq. 8's scaling: the floor
+    any cost wrapper can reach (and the same numbers bit for bit, so that a DE run on it is the
+    same run)."""
     prepared = boucwen.MODEL.prepare(u, DT, ref=ref)
-    return lambda pop: _scaled(prepared, _table_sse(prepared, prepared._table(pop)[0])[: pop.shape[0]])
+    return lambda pop: _scaled(prepared, _kernel_sse(prepared, _kernel_table(prepared, pop))[: pop.shape[0]])
 
 
-def _table_sse(prepared, q: np.ndarray) -> np.ndarray:
-    """The family kernel alone on a ready parameter table ``q``: the cost kernel a run's time is
-    compared with."""
+def _kernel_table(prepared, pop: np.ndarray) -> np.ndarray:
+    """What the record's kernel reads for ``pop``: the padded ``params.T`` of the fast kernel, or
+    the family's table of the generated one."""
+    if prepared.fast is None:
+        return prepared._table(pop)[0]
+    width = pop.shape[0] + (-pop.shape[0] % _kernels.LANES)
+    pt = np.empty((pop.shape[1], width))
+    pt[:, : pop.shape[0]] = pop.T
+    pt[:, pop.shape[0] :] = pop[-1:].T
+    return pt
+
+
+def _kernel_sse(prepared, q: np.ndarray) -> np.ndarray:
+    """The record's cost kernel alone on a ready table ``q``: the kernel a run's time is compared
+    with."""
     sse = np.empty(q.shape[1])
+    if prepared.fast is not None:
+        u, dt = prepared.fast
+        prepared.family.fast_sse(q, u, prepared.ref, dt, prepared.substeps, sse)
+        return sse
     dead = np.empty(q.shape[1], dtype=np.int64)
     prepared.family.kernel(
         q,
@@ -527,11 +544,11 @@ def section_de(ctx: Context) -> None:
     same = de_run(kernel_cost)
     assert np.array_equal(same.history.costs, de_run(lambda p: boucwen.cost(p, u, ref, DT)).history.costs)
     prepared = boucwen.MODEL.prepare(u, DT, ref=ref)
-    tables = [prepared._table(p)[0] for p in seen]
+    tables = [_kernel_table(prepared, p) for p in seen]
 
     def replay_kernel():
         for q in tables:
-            _table_sse(prepared, q)
+            _kernel_sse(prepared, q)
 
     def replay_prepared():
         for pop in seen:

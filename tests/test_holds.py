@@ -3,7 +3,7 @@ continuous input, every family under every hold, and zoh bit for bit as before."
 
 import numpy as np
 import pytest
-from numpy.testing import assert_array_equal
+from numpy.testing import assert_allclose, assert_array_equal
 from scipy.integrate import solve_ivp
 
 from pipeline.models import _kernels, boucwen, get_model, model_names
@@ -143,7 +143,10 @@ def _box(name):
     return np.array(app.model.reference) * 0.9, np.array(app.model.reference) * 1.1 + 1e-9
 
 
-def test_boucwen_zoh_is_bit_for_bit_the_hand_written_kernels(force, box):
+def test_boucwen_zoh_is_the_hand_written_kernels(force, box):
+    """The generated kernel's trajectories equal the hand-written kernel's to rounding (bit for bit
+    on some CPUs only: with fastmath, LLVM may contract the two kernels' arithmetic differently),
+    and the zero-order-hold cost is the hand-written fused kernel's, bit for bit."""
     lower, upper = box
     rng = np.random.default_rng(11)
     pop = lower + rng.random((37, 5)) * (upper - lower)
@@ -156,7 +159,7 @@ def test_boucwen_zoh_is_bit_for_bit_the_hand_written_kernels(force, box):
         _kernels.boucwen_simulate_population(pt, force, DT, substeps, out)
         x = boucwen.simulate(pop, force, DT, substeps=substeps)
         finite = np.all(np.isfinite(out[:, :n]), axis=0)
-        assert_array_equal(x[finite], out[:, :n].T[finite])
+        assert_allclose(x[finite], out[:, :n].T[finite], rtol=1e-12, atol=1e-12 * np.max(np.abs(x[finite])))
         ref = x[0] + 0.01 * rng.standard_normal(force.size)
         sse = np.empty(pt.shape[1])
         _kernels.boucwen_sse_population(pt, force, ref, DT, substeps, sse)

@@ -109,6 +109,32 @@ def test_population_kernel_equals_scalar_kernel(force, box):
         assert_allclose(fast[s], slow[s], rtol=1e-12, atol=1e-12 * scale, err_msg=f"member {s}")
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_the_hand_written_sse_path_equals_the_generated_kernel(force, box, substeps):
+    """boucwen's zero-order-hold cost takes the hand-written fused kernel (``fast_sse``); the
+    generated kernel of every other case must give the same SSE to rounding, divergence alike."""
+    lower, upper = box
+    rng = np.random.default_rng(8)
+    pop = lower + rng.random((37, 5)) * (upper - lower)
+    pop[5] = DIVERGING
+    ref = boucwen.simulate(REF, force, DT) + 1e-3 * rng.standard_normal(force.size)
+    prepared = boucwen.MODEL.prepare(force, DT, ref=ref, substeps=substeps)
+    assert prepared.fast is not None
+    fast = prepared.sse(pop)
+    prepared.fast = None
+    generated = prepared.sse(pop)
+    assert_array_equal(np.isfinite(fast), np.isfinite(generated))
+    assert np.isfinite(fast).sum() >= 30
+    if substeps == 1:
+        assert not np.isfinite(fast[5])
+    ok = np.isfinite(fast)
+    assert_allclose(fast[ok], generated[ok], rtol=1e-12)
+    # the other cases keep the generated kernel
+    assert boucwen.MODEL.prepare(force, DT, ref=ref, hold="linear").fast is None
+    assert boucwen.MODEL.prepare(force, DT, ref=ref, output_kind="velocity").fast is None
+    assert boucwen.MODEL.prepare(force, DT, ref=ref, weight=np.r_[0.0, np.ones(force.size - 1)]).fast is None
+
+
 def test_simulate_keeps_leading_shape(force):
     pop = np.broadcast_to(REF, (2, 3, 5)) * np.linspace(0.9, 1.1, 6).reshape(2, 3, 1)
     x = boucwen.simulate(pop, force, DT)

@@ -247,8 +247,13 @@ class Prepared:
     norm : the denominator of eq. 8 over 100.
     """
 
-    def __init__(self, fam: "Family", us, st, h, substeps, which, ref, weight, n_samples, norm) -> None:
+    def __init__(
+        self, fam: "Family", us, st, h, substeps, which, ref, weight, n_samples, norm, fast=None
+    ) -> None:
         self.family = fam
+        #: ``(u, dt)`` when the family's hand-written SSE kernel serves this record (zero-order
+        #: hold, one channel, first output kind, unweighted), else None
+        self.fast = fast
         self.us = us
         self.st = st
         self.h = h
@@ -314,6 +319,8 @@ class Prepared:
     def sse(self, params: np.ndarray) -> np.ndarray:
         """The (weighted) sum of squared errors of every member, no trajectory stored; ``+inf``
         where the simulation diverges."""
+        if self.fast is not None:
+            return self._fast_sse(params)
         q, n, lead = self._table(params)
         sse = np.empty(q.shape[1])
         dead = np.empty(q.shape[1], dtype=np.int64)
@@ -331,6 +338,24 @@ class Prepared:
             sse,
             dead,
         )
+        return sse[:n].reshape(lead)
+
+    def _fast_sse(self, params: np.ndarray) -> np.ndarray:
+        fam = self.family
+        arr = np.asarray(params, dtype=float)
+        if arr.ndim == 0 or arr.shape[-1] != fam.n_params:
+            raise ValueError(f"params must have shape (..., {fam.n_params}); got {arr.shape}")
+        lead = arr.shape[:-1]
+        flat = arr.reshape(-1, fam.n_params)
+        n = flat.shape[0]
+        width = n + (-n % _kernels.LANES)
+        pt = np.empty((fam.n_params, width))
+        pt[:, :n] = flat.T
+        pt[:, n:] = flat[-1:].T  # whole vectors, as _table pads
+        sse = np.empty(width)
+        u, dt = self.fast
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            fam.fast_sse(pt, u, self.ref, dt, self.substeps, sse)
         return sse[:n].reshape(lead)
 
     def cost(self, params: np.ndarray) -> np.ndarray:
@@ -385,8 +410,10 @@ class Family:
         table: Callable[[np.ndarray, float], np.ndarray] | None = None,
         min_samples: int = 2,
         rate_independent: bool = False,
+        fast_sse: Callable | None = None,
     ) -> None:
         self.name = name
+        self.fast_sse = fast_sse
         self.param_names = tuple(params)
         self.n_params = len(self.param_names)
         self.states = tuple(states)
@@ -498,7 +525,18 @@ class Family:
                 w = None  # every sample once: the unweighted sum, exactly as without weights
             norm = weighted_norm(ref, w)
         which = self.output_kinds.index(output_kind)
-        return Prepared(self, us, st, dt / substeps, substeps, which, ref, w, n, norm)
+        fast = None
+        if (
+            self.fast_sse is not None
+            and ref is not None
+            and hold == "zoh"
+            and w is None
+            and which == 0
+            and self.channels == (input_kind,)
+            and m == n
+        ):
+            fast = (np.ascontiguousarray(u), dt)
+        return Prepared(self, us, st, dt / substeps, substeps, which, ref, w, n, norm, fast)
 
     def simulate(
         self, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh", **record
@@ -539,6 +577,7 @@ def family(
     table: Callable[[np.ndarray, float], np.ndarray] | None = None,
     min_samples: int = 2,
     rate_independent: bool = False,
+    fast_sse: Callable | None = None,
 ) -> Model:
     """Declare a model family; its module exports the result as ``MODEL`` (or several as ``MODELS``).
 
@@ -560,6 +599,11 @@ def family(
         ``params.T``); computed once per evaluation, for constants such as ``1 / m``.
     min_samples : the shortest record it can be fitted on.
     rate_independent : see :class:`Model`.
+    fast_sse : optional hand-written ``fast_sse(pt (P, S), u (N,), ref (N,), dt, substeps, sse (S,))``
+        for the commonest case, the one a sweep's runs evaluate millions of times: the input held
+        over each sample, one input channel, the first output kind, every sample scored once. It
+        must give the generated kernel's SSE to rounding (a test compares them); the generated
+        kernel serves every other case.
     """
     return Family(
         name,
@@ -576,4 +620,5 @@ def family(
         table=table,
         min_samples=min_samples,
         rate_independent=rate_independent,
+        fast_sse=fast_sse,
     ).model

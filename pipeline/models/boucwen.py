@@ -71,6 +71,8 @@ MODEL = family(
     readout=_readout,
     step=_step,
     table=_table,
+    # the sweeps' hot path: the hand-written fused kernel, about 15 % faster than the generated one
+    fast_sse=_kernels.boucwen_sse_population,
 )
 simulate = MODEL.simulate
 cost = MODEL.cost
