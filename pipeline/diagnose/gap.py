@@ -15,7 +15,9 @@ taken as the smaller of the estimates from the output and from the baseline resi
 upper bounds: whatever signal (output) or model error (residual) reaches the band adds to them; the
 residual removes the modelled response, the output avoids model errors that leak to high frequency
 (a friction jump seen in acceleration), and the smaller of two upper bounds is the tighter one.
-It assumes white noise; coloured noise makes the floor wrong (too high or too low).
+That alone assumes white noise: coloured noise makes it wrong (1/f noise has little power at the
+top of the spectrum, so the floor reads too low). Given the input, the floor is instead read from
+the part of the residual the input's history cannot explain (:mod:`pipeline.diagnose.explained`).
 
 Integrator step
 ---------------
@@ -38,6 +40,8 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy import signal
+
+from pipeline.diagnose.explained import ALPHA, input_correlation, min_samples_for_test
 
 #: the band (fractions of the Nyquist frequency) the noise level is read from
 NOISE_BAND = (0.6, 0.95)
@@ -63,7 +67,12 @@ def noise_variance(x: np.ndarray, fs: float, *, band: tuple[float, float] = NOIS
 
 
 def noise_floor(
-    output: np.ndarray, residual: np.ndarray | None, fs: float, *, band: tuple[float, float] = NOISE_BAND
+    output: np.ndarray,
+    residual: np.ndarray | None,
+    fs: float,
+    *,
+    band: tuple[float, float] = NOISE_BAND,
+    input: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Noise floor of one experiment in eq. 8 units.
 
@@ -73,24 +82,42 @@ def noise_floor(
     residual : (N,) measured minus predicted by a fitted model, or None.
     fs : sampling rate in Hz.
     band : the high-frequency band, fractions of the Nyquist frequency.
+    input : (N,) the experiment's input. With it (and a residual), the floor holds under coloured
+        noise (:mod:`pipeline.diagnose.explained`): a residual the input's history does not explain
+        (GLS F test, ``p >= ALPHA``) is all noise, ``floor = 100 var(residual) / var(output)``;
+        one it explains has the smaller of the spectral estimate and the variance the input leaves
+        unexplained out of sample. Without it, or on a record shorter than
+        :func:`~pipeline.diagnose.explained.min_samples_for_test`, the spectral estimate alone
+        (white noise assumed).
 
     Returns
     -------
-    ``{"sigma2", "floor", "from_output", "from_residual"}``: the noise variance estimate (the
-    smaller of the two upper bounds), the floor ``100 sigma2 / var(output)`` percent, and each
-    estimate as a floor.
+    ``{"sigma2", "floor", "from_output", "from_residual"}``: the noise variance estimate, the
+    floor ``100 sigma2 / var(output)`` percent, and each spectral estimate as a floor; with
+    ``input``, also ``"input_correlated"``, ``"p_value"``, ``"explained_share"`` and
+    ``"from_unexplained"`` (the cross-validated unexplained variance as a floor).
     """
     y = np.asarray(output, float)
     var = float(np.var(y))
     s_out = noise_variance(y, fs, band=band)
     s_res = noise_variance(residual, fs, band=band) if residual is not None else np.inf
     sigma2 = min(s_out, s_res)
-    return {
-        "sigma2": sigma2,
-        "floor": 100.0 * sigma2 / var,
+    out: dict[str, float] = {
         "from_output": 100.0 * s_out / var,
         "from_residual": 100.0 * s_res / var if np.isfinite(s_res) else None,
     }
+    if input is not None and residual is not None and np.size(y) >= min_samples_for_test():
+        e = np.asarray(residual, float)
+        test = input_correlation(input, y - e, e, fs)
+        correlated = test["p_value"] < ALPHA
+        sigma2 = min(sigma2, test["unexplained_variance"]) if correlated else float(np.mean(e**2))
+        out |= {
+            "input_correlated": bool(correlated),
+            "p_value": test["p_value"],
+            "explained_share": test["explained_share"],
+            "from_unexplained": 100.0 * test["unexplained_variance"] / var,
+        }
+    return {"sigma2": sigma2, "floor": 100.0 * sigma2 / var, **out}
 
 
 def integrator_check(
