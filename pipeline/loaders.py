@@ -185,7 +185,7 @@ def boucwen_benchmark(root: str | Path | None = None) -> xr.Dataset:
     )
 
 
-def mr_damper_keio(root: str | Path | None = None) -> xr.Dataset:
+def mr_damper_keio(root: str | Path | None = None, *, flip_force: bool = True) -> xr.Dataset:
     """The MATLAB ``mrdamper`` data set: a magneto-rheological damper driven by a shaker at
     constant 1.25 V, measured at Keio University; input damper velocity (cm/s), output damper force
     (N), Ts = 0.005 s (fs 200 Hz).
@@ -199,16 +199,23 @@ def mr_damper_keio(root: str | Path | None = None) -> xr.Dataset:
     so this data set uses the two kinds added for it, ``input_kind = "velocity"`` and
     ``output_kind = "force"`` (:data:`pipeline.data.INPUT_KINDS`); no registered model accepts them,
     so it cannot be fitted by mistake with a model that assumes a force input. Units are kept as
-    recorded (velocity in cm/s, not m/s) to match the literature; see the attrs. The force is
-    negatively correlated with the velocity (sign convention of the recording).
+    recorded (velocity in cm/s, not m/s) to match the literature; see the attrs.
+
+    Sign: the recorded force is negatively correlated with the velocity (correlation -0.81, the
+    recording's sign convention: the force on the shaker, not the damper's force along its own
+    stroke). A damper model's force ``c0 v + alpha z`` with ``alpha > 0`` follows the velocity, so the
+    loader returns ``-F`` by default (``flip_force``; attribute ``force_sign = -1``), which the
+    damper families' boxes (``conf/model/boucwen_damper.yaml``) are written for.
 
     Parameters
     ----------
     root : the ``mr_damper_keio`` folder (default ``shared_data_root() / "mr_damper_keio"``).
+    flip_force : return ``-F`` (default) or the force as recorded.
     """
     folder = _folder(root, "mr_damper_keio")
     f = _npz(folder / "mrdamper.npz")
-    v, force = f["V_cm_per_s"], f["F_N"]
+    sign = -1.0 if flip_force else 1.0
+    v, force = f["V_cm_per_s"], sign * f["F_N"]
     n_est = int(f["n_estimation"])
     ds = data.make_dataset(
         {"estimation": v[:n_est], "validation": v[n_est:]},
@@ -221,9 +228,271 @@ def mr_damper_keio(root: str | Path | None = None) -> xr.Dataset:
             "input_units": "cm/s",
             "output_units": "N",
             "kinds_note": "velocity input and force output extend the DESIGN.md kinds",
+            "force_sign": int(sign),
         },
     )
     return ds.assign_coords(start_index=("experiment", np.array([0, n_est])))
+
+
+#: force at which the ransim_u load cell saturates (its README: 217 samples sit exactly there)
+DYKE_CLIP_N = 4545.4545
+#: the part of ranran_50 a Dyke fit sees (from its start); the rest is held out
+DYKE_FIT_FRACTION = 0.6
+
+
+def mr_damper_dyke(root: str | Path | None = None, *, fit_fraction: float = DYKE_FIT_FRACTION) -> xr.Dataset:
+    """The prototype MR damper characterisation tests of Dyke (NEES-2012-1158): a hydraulic actuator
+    drives the damper with band-limited white-noise displacement while the command voltage varies
+    randomly; input damper displacement (cm) with the command voltage (V) as the extra channel
+    ``voltage`` and the providers' velocity (cm/s) as the channel ``velocity``, output damper force
+    (N), fs = 3004.8 Hz (both files' ``fs``).
+
+    Experiments (every one simulated from its record's start, from rest):
+
+    - ``ranran_50``: the whole 74 068-sample random-random record (0-50 Hz displacement);
+    - ``ranran_50_fit``: its first ``fit_fraction`` (default 60 %, 44 441 samples), the fit record;
+    - ``ranran_50_test``: the whole record weighted 0 on those samples and 1 after them, the
+      held-out score (:func:`pipeline.data.window_views`);
+    - ``ransim_u``: the 60 096-sample second record, weighted 0 on the 217 samples where the force
+      sits exactly at :data:`DYKE_CLIP_N` (the load cell's saturation; its README), 1 elsewhere: the
+      record is kept whole, so the model runs through the clipped stretches and is not scored there.
+
+    The velocity the providers derived from the displacement is kept (it correlates 0.993 with
+    ``np.gradient`` of the displacement); the models read it instead of differencing again. The
+    time stamps of the files are printed to 0.1 ms; their mean step (0.33280 ms) is 1 / fs within
+    2e-6, so the time axis is ``i / fs``.
+
+    Parameters
+    ----------
+    root : the ``mr_damper_dyke_nees`` folder (default ``shared_data_root() / "mr_damper_dyke_nees"``).
+    fit_fraction : the part of ``ranran_50`` in ``ranran_50_fit``, ``0 < fit_fraction < 1``.
+    """
+    if not 0.0 < fit_fraction < 1.0:
+        raise ValueError(f"fit_fraction must be between 0 and 1 (exclusive); got {fit_fraction!r}")
+    folder = _folder(root, "mr_damper_dyke_nees")
+    recs = {name: _npz(folder / f"{name}.npz") for name in ("ranran_50", "ransim_u")}
+    fs = float(recs["ranran_50"]["fs"])
+    for name, rec in recs.items():
+        if float(rec["fs"]) != fs:
+            raise ValueError(f"{name} fs = {float(rec['fs'])} Hz differs from ranran_50's {fs} Hz")
+        mean_step = float(rec["t_s"][-1] - rec["t_s"][0]) / (rec["t_s"].size - 1)
+        if abs(mean_step * fs - 1.0) > 1e-4:
+            raise ValueError(f"{name}: mean time step {mean_step} s does not match fs = {fs} Hz")
+    ran, sim = recs["ranran_50"], recs["ransim_u"]
+    n_fit = round(fit_fraction * ran["D_cm"].size)
+    clipped = sim["F_N"] == DYKE_CLIP_N
+    test_w = np.ones(ran["D_cm"].size)
+    test_w[:n_fit] = 0.0
+    parts = {
+        "ranran_50": (ran, slice(None)),
+        "ranran_50_fit": (ran, slice(0, n_fit)),
+        "ranran_50_test": (ran, slice(None)),
+        "ransim_u": (sim, slice(None)),
+    }
+
+    def col(key: str) -> dict[str, np.ndarray]:
+        return {lab: rec[key][cut] for lab, (rec, cut) in parts.items()}
+
+    ds = data.make_dataset(
+        col("D_cm"),
+        col("F_N"),
+        fs,
+        "displacement",
+        "force",
+        channels={"voltage": col("Y_V"), "velocity": col("V_cm_per_s")},
+        weights={"ranran_50_test": test_w, "ransim_u": (~clipped).astype(float)},
+        attrs={
+            "source": "S. Dyke, Prototype MR Damper Characterization Tests Using White Noise, "
+            "NEES-2012-1158 (doi:10.4231/D3V11VM6X)",
+            "input_quantity": "damper displacement",
+            "output_quantity": "damper force",
+            "input_units": "cm",
+            "output_units": "N",
+            "voltage_units": "V",
+            "velocity_units": "cm/s",
+            "clipped_samples": int(clipped.sum()),
+            "clip_level_N": DYKE_CLIP_N,
+            "fit_samples": int(n_fit),
+        },
+    )
+    starts = np.array([0, 0, 0, 0])
+    return ds.assign_coords(
+        record=("experiment", np.array(["ranran_50", "ranran_50", "ranran_50", "ransim_u"])),
+        start_index=("experiment", starts),
+    )
+
+
+#: sample interval of the Labcontrol tests one dataset holds by default (66 of the 84 tests)
+LABCONTROL_TS = 0.01
+#: a test identical to another one (its README), left out
+LABCONTROL_DUPLICATES = {"data_simulation_4_2_MRdamper": "ensaio1_2_2"}
+
+
+def mr_damper_labcontrol(root: str | Path | None = None, *, ts: float = LABCONTROL_TS) -> xr.Dataset:
+    """The Labcontrol (UTFPR) shaking-table tests of a small MR damper: harmonic strokes of about
+    0.8-2.4 Hz and 2-25 mm; input position (mm) with the recorded velocity (mm/s) as the channel
+    ``velocity``, output force (N). Units are inferred by the data's README (mm, mm/s, N).
+
+    Three sampling rates in one set of 84 tests, and the layout has one ``fs``: a dataset holds the
+    tests of one sample interval ``ts`` (from ``tests_index.csv``), one experiment per test, labelled
+    by its test id, each of its own length (751-3001 samples, NaN padded): ``ts = 0.01`` s (the
+    default) gives the 66 tests at 100 Hz less ``data_simulation_4_2_MRdamper``, an exact copy of
+    ``ensaio1_2_2`` (:data:`LABCONTROL_DUPLICATES`), so 65; ``0.02`` the 17 at 50 Hz; ``0.015``
+    ``ensaio15``. Nothing is resampled. The boolean coordinate ``post_processed`` marks the tests the
+    README calls post-processed (an exactly symmetric force range and centred position:
+    ``force_range_symmetric = 1`` in the index); they are kept, flagged. The tests are not marked
+    periodic: each holds many strokes from the table's start, not one period of a steady state.
+
+    Parameters
+    ----------
+    root : the ``mr_damper_labcontrol`` folder (default ``shared_data_root() / "mr_damper_labcontrol"``).
+    ts : the sample interval in seconds, one of those in the index (0.01, 0.015, 0.02).
+    """
+    import pandas as pd
+
+    folder = _folder(root, "mr_damper_labcontrol")
+    index_path = folder / "tests_index.csv"
+    if not index_path.is_file():
+        raise FileNotFoundError(f"data file not found: {str(index_path)!r}")
+    index = pd.read_csv(index_path)
+    known = sorted(set(index["Ts_s"].astype(float)))
+    if ts not in known:
+        raise ValueError(f"ts = {ts!r} s is not a sample interval of the tests; they have {known}")
+    tests = _npz(folder / "labcontrol_mr_damper_tests.npz")
+    rows = index[(index["Ts_s"].astype(float) == ts) & ~index["test_id"].isin(list(LABCONTROL_DUPLICATES))]
+    pos, force, vel, flags = {}, {}, {}, []
+    for row in rows.itertuples():
+        a = tests[row.test_id]
+        if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] != row.n_samples:
+            raise ValueError(
+                f"test {row.test_id!r} has shape {a.shape}; the index says ({row.n_samples}, 3) "
+                "[position, velocity, force]"
+            )
+        pos[row.test_id], vel[row.test_id], force[row.test_id] = a[:, 0], a[:, 1], a[:, 2]
+        flags.append(bool(row.force_range_symmetric))
+    ds = data.make_dataset(
+        pos,
+        force,
+        1.0 / ts,
+        "displacement",
+        "force",
+        channels={"velocity": vel},
+        attrs={
+            "source": "A. N. Vargas, shaking table with MR damper, Labcontrol UTFPR "
+            "(doi:10.5281/zenodo.4445334)",
+            "input_quantity": "table (damper) position",
+            "output_quantity": "damper force",
+            "input_units": "mm",
+            "output_units": "N",
+            "velocity_units": "mm/s",
+            "units_note": "units inferred by the data's README, not stated by the source",
+            "sample_interval_s": ts,
+        },
+    )
+    return ds.assign_coords(post_processed=("experiment", np.array(flags)))
+
+
+#: the RC column record's windows: fit the first 60 % of the load steps, score the last 40 %
+RC_WINDOWS = {"first_60": (0.0, 0.6), "last_40": (0.6, 1.0)}
+
+
+def rc_column(root: str | Path | None = None) -> xr.Dataset:
+    """The quasi-static cyclic test of a rectangular RC column (Gill, Park & Priestley 1979, PEER
+    Structural Performance Database): input lateral displacement (m), output lateral load
+    normalised by the column's weight (-).
+
+    No time base: the 481 rows are load steps, not equally spaced in time. The layout needs a
+    uniform ``time``; it counts steps (``fs = 1``, ``time`` = step number, attribute
+    ``time_base = "load steps"``), which only a rate-independent model may be fitted on
+    (``bwbn``: :attr:`pipeline.models.base.Model.rate_independent`).
+
+    Experiments, all three the whole record simulated from its first step: ``record`` (every
+    step scored), ``first_60`` (steps 0-287 scored, :data:`RC_WINDOWS`) and ``last_40`` (steps
+    288-480 scored), so a fit on ``first_60`` predicts ``last_40`` through the load history before it
+    (:func:`pipeline.data.window_views`).
+
+    Parameters
+    ----------
+    root : the ``rc_column_cyclic_peer`` folder (default ``shared_data_root() / "rc_column_cyclic_peer"``).
+    """
+    folder = _folder(root, "rc_column_cyclic_peer")
+    f = _npz(folder / "rc_column_gill1979.npz")
+    x, load = f["displacement_m"], f["lateral_load_normalized"]
+    if x.shape != load.shape:
+        raise ValueError(f"displacement has {x.size} steps but the load {load.size}")
+    ds = data.make_dataset(
+        {"record": x},
+        {"record": load},
+        1.0,
+        "displacement",
+        "force",
+        attrs={
+            "source": "Gill, Park & Priestley 1979 (PEER Structural Performance Database), as in "
+            "sebin-oh/Bouc-Wen-class-model",
+            "input_quantity": "lateral displacement",
+            "output_quantity": "lateral load / weight",
+            "input_units": "m",
+            "output_units": "-",
+            "time_base": "load steps",
+            "time_units": "load step (fs = 1 counts steps; no time base)",
+        },
+    )
+    return data.window_views(ds, "record", RC_WINDOWS)
+
+
+#: the six impact tests, with magnet (mag) and without (mec)
+DUFFING_HITS = ("mag_t1", "mag_t2", "mag_t3", "mec_t1", "mec_t2", "mec_t3")
+#: seconds of each hit kept from the impact on
+DUFFING_DURATION_S = 1.0
+
+
+def duffing_beam(root: str | Path | None = None, *, duration: float = DUFFING_DURATION_S) -> xr.Dataset:
+    """Impact-hammer tests of a clamped-clamped beam with (``mag_t1..3``) and without
+    (``mec_t1..3``) a permanent magnet acting on it: input hammer force (N), output beam velocity
+    (m/s, laser vibrometer), fs = 10 kHz; one experiment per hit.
+
+    Each record starts at its impact (the hammer force is 5-7 N at the first sample and peaks at
+    sample 4 or 5), so a model started from rest there sees the whole hit. Only the first
+    ``duration`` seconds are kept (default 1 s, 10 000 samples): by then the velocity envelope has
+    fallen to 6-10 % of its peak (first mode near 140 Hz, lightly damped), the amplitudes where a
+    hardening spring matters are over, and the rest is sensor noise around a small ringing
+    (``mec_t1`` has a second, light hit at 5.3 s, which is left out this way).
+
+    Parameters
+    ----------
+    root : the ``duffing_beam_magnetic`` folder (default ``shared_data_root() / "duffing_beam_magnetic"``).
+    duration : seconds kept from each record's start, ``0 < duration <= 10``.
+    """
+    folder = _folder(root, "duffing_beam_magnetic")
+    f = _npz(folder / "impact_tests.npz")
+    dt = float(np.median(np.diff(f[f"{DUFFING_HITS[0]}_t_s"])))
+    fs = round(1.0 / dt, 6)
+    n_all = f[f"{DUFFING_HITS[0]}_t_s"].size
+    n = round(duration * fs)
+    if not 2 <= n <= n_all:
+        raise ValueError(f"duration = {duration!r} s must keep between 2 and {n_all} samples at {fs} Hz")
+    forces, velocities = {}, {}
+    for hit in DUFFING_HITS:
+        t = f[f"{hit}_t_s"]
+        data._check_time(t, fs, f"time of {hit}")
+        forces[hit] = f[f"{hit}_force_N"][:n]
+        velocities[hit] = f[f"{hit}_velocity_m_per_s"][:n]
+    ds = data.make_dataset(
+        forces,
+        velocities,
+        fs,
+        "force",
+        "velocity",
+        attrs={
+            "source": "catarinaluz/non_linear_beam (GitHub, 2024), clamped-clamped beam impact tests",
+            "input_quantity": "hammer force",
+            "output_quantity": "beam velocity (laser vibrometer)",
+            "input_units": "N",
+            "output_units": "m/s",
+            "duration_s": float(duration),
+        },
+    )
+    return ds.assign_coords(magnet=("experiment", np.array([h.startswith("mag") for h in DUFFING_HITS])))
 
 
 def cut_segment(
@@ -301,6 +570,10 @@ LOADERS: dict[str, Callable[..., xr.Dataset]] = {
     "silverbox": silverbox,
     "boucwen_benchmark": boucwen_benchmark,
     "mr_damper_keio": mr_damper_keio,
+    "mr_damper_dyke": mr_damper_dyke,
+    "mr_damper_labcontrol": mr_damper_labcontrol,
+    "rc_column": rc_column,
+    "duffing_beam": duffing_beam,
 }
 
 

@@ -88,7 +88,11 @@ def test_mr_damper_keio():
     assert np.abs(v).max() == pytest.approx(15.5, abs=0.1)
     assert np.abs(f).max() == pytest.approx(86.0, abs=0.5)
     assert np.std(f_val) == pytest.approx(55.5, abs=0.05)
-    assert np.corrcoef(v, f)[0, 1] == pytest.approx(-0.81, abs=0.005)
+    # the loader flips the recorded force (correlation -0.81) to follow the velocity
+    assert np.corrcoef(v, f)[0, 1] == pytest.approx(0.81, abs=0.005)
+    assert ds.attrs["force_sign"] == -1
+    recorded = loaders.mr_damper_keio(folder("mr_damper_keio"), flip_force=False)
+    assert np.array_equal(recorded["output"].values[:, :1499], -ds["output"].values[:, :1499])
     assert list(ds["start_index"].values) == [0, 2000]
 
 
