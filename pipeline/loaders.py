@@ -237,7 +237,7 @@ def mr_damper_keio(root: str | Path | None = None, *, flip_force: bool = True) -
 #: force at which the ransim_u load cell saturates (its README: 217 samples sit exactly there)
 DYKE_CLIP_N = 4545.4545
 #: the part of ranran_50 a Dyke fit sees (from its start); the rest is held out
-DYKE_FIT_FRACTION = 0.6
+DYKE_FIT_FRACTION = 0.3
 
 
 def mr_damper_dyke(root: str | Path | None = None, *, fit_fraction: float = DYKE_FIT_FRACTION) -> xr.Dataset:
@@ -250,7 +250,8 @@ def mr_damper_dyke(root: str | Path | None = None, *, fit_fraction: float = DYKE
     Experiments (every one simulated from its record's start, from rest):
 
     - ``ranran_50``: the whole 74 068-sample random-random record (0-50 Hz displacement);
-    - ``ranran_50_fit``: its first ``fit_fraction`` (default 60 %, 44 441 samples), the fit record;
+    - ``ranran_50_fit``: its first ``fit_fraction`` (default 30 %, 22 220 samples, 7.4 s of a
+      0-50 Hz random stroke), the fit record;
     - ``ranran_50_test``: the whole record weighted 0 on those samples and 1 after them, the
       held-out score (:func:`pipeline.data.window_views`);
     - ``ransim_u``: the 60 096-sample second record, weighted 0 on the 217 samples where the force
@@ -407,8 +408,8 @@ def rc_column(root: str | Path | None = None) -> xr.Dataset:
     (``bwbn``: :attr:`pipeline.models.base.Model.rate_independent`).
 
     Experiments, all three the whole record simulated from its first step: ``record`` (every
-    step scored), ``first_60`` (steps 0-287 scored, :data:`RC_WINDOWS`) and ``last_40`` (steps
-    288-480 scored), so a fit on ``first_60`` predicts ``last_40`` through the load history before it
+    step scored), ``first_60`` (steps 0-288 scored, :data:`RC_WINDOWS`) and ``last_40`` (steps
+    289-480 scored), so a fit on ``first_60`` predicts ``last_40`` through the load history before it
     (:func:`pipeline.data.window_views`).
 
     Parameters

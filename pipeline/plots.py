@@ -26,6 +26,9 @@ from pipeline.tables import fit_labels, groups, lowest_cost, study_kinds, summar
 WINDOW_S = 2.0
 #: seconds of record drawn in hysteresis loops: longer records only overdraw the same loops
 LOOP_WINDOW_S = 4.0
+#: the kinds of a motion-driven record (a damper, a structural member): its loops are force
+#: against displacement and against velocity
+MOTION_KINDS = ("displacement", "velocity")
 #: the frequency-response function of an (input kind, output kind) pair
 FRF_NAMES = {
     ("force", "displacement"): "receptance",
@@ -515,6 +518,153 @@ def valve_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None
     return fig
 
 
+def _stored_dataset(ds: xr.Dataset) -> xr.Dataset | None:
+    """The dataset a store's fits were run on, read from the ``data.path`` of its resolved config,
+    when that file is still there and holds the stored experiments (the store keeps the input and
+    output, not the extra channels a damper's voltage needs); else ``None``."""
+    import json
+
+    from pipeline import data as data_mod
+
+    try:
+        path = json.loads(ds.attrs.get("config", "{}")).get("data", {}).get("path")
+        if not path:
+            return None
+        dataset = data_mod.load(path)
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    stored = [str(e) for e in ds.experiment.values]
+    return dataset if [str(e) for e in dataset.experiment.values] == stored else None
+
+
+def _motion_units(ds: xr.Dataset) -> tuple[str, str]:
+    """Units of the displacement and the velocity of a motion-driven store, from its input's:
+    ``cm`` and ``cm/s`` whichever of the two was recorded (a unit not recorded stays so)."""
+    unit = signal_units(ds, "input")
+    if unit == "units not recorded":
+        return unit, unit
+    per_second = {"m s-1": "m", "m/s": "m"}
+    if signal_kinds(ds)[0] == "velocity":
+        disp = per_second.get(unit, unit[:-2] if unit.endswith("/s") else f"{unit} s")
+        return disp, unit
+    return unit, ("m s-1" if unit == "m" else f"{unit}/s")
+
+
+def _loop_window(n: int, fs: float, whole: bool) -> slice:
+    """The samples a loop shows: the whole record for a rate-independent model (its time counts
+    load steps) or a short record, else :data:`LOOP_WINDOW_S` seconds from the middle."""
+    k = n if whole else min(n, round(LOOP_WINDOW_S * fs))
+    start = (n - k) // 2
+    return slice(start, start + k)
+
+
+def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> Figure | None:
+    """Force against displacement and force against velocity, measured against model, for every fit
+    of a motion-driven study (displacement or velocity in, force out): per fit (rows) its first
+    fitted-on experiment and its first held-out one, each the lowest-cost run's prediction.
+
+    The motion the model saw is rebuilt as it was (:func:`pipeline.models.inputs.channel_inputs`):
+    the recorded channel, and the other one derived with the store's input hold, or read from the
+    dataset file when that carries it (a recorded velocity, a damper's command voltage: see
+    :func:`_stored_dataset`). A model that needs a channel neither has is drawn measured-only, so
+    no prediction without its voltage is passed off as the model's. For a rate-independent model
+    (``bwbn``; a quasi-static record whose time counts load steps) only the force-displacement loop
+    is drawn, over the whole record; otherwise :data:`LOOP_WINDOW_S` seconds from the middle.
+
+    Returns
+    -------
+    The figure, or ``None`` when the study has no fit with a finite best run.
+    """
+    from pipeline.models.inputs import DERIVABLE, channel_inputs
+
+    s = summarize(ds) if summary is None else summary
+    dt = float(ds.attrs["dt"])
+    args = _model_args(ds)
+    in_kind = signal_kinds(ds)[0]
+    stored = _stored_dataset(ds)
+    recs = {}
+    if stored is not None:
+        from pipeline import data as data_mod
+
+        recs = {r.label: r for r in data_mod.records(stored)}
+    data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
+    labels = [str(e) for e in data.experiment.values]
+    sel = np.flatnonzero(s.study.values == study)
+    rows = []
+    for fit, at in groups(fit_labels(s)[sel], sort=False).items():
+        i = lowest_cost(s, sel[at])
+        if i is None:
+            continue
+        on = str(s.fitted_on.values[i]).split("+")
+        shown = [e for e in labels if e in on][:1] + [e for e in labels if e not in on][:1]
+        rows.append((fit, i, on, shown))
+    if not rows:
+        return None
+    model0 = get_model(str(s.model.values[rows[0][1]]))
+    whole = bool(getattr(model0, "rate_independent", False))
+    panels = 1 if whole else 2
+    ncol = panels * max(len(r[3]) for r in rows)
+    fig = Figure(figsize=(3.4 * ncol + 0.4, 0.9 + 2.9 * len(rows)), layout="constrained")
+    axes = fig.subplots(len(rows), ncol, squeeze=False)
+    x_unit, v_unit = _motion_units(ds)
+    f_label = signal_label(ds, "output")
+    other = "velocity" if in_kind == "displacement" else "displacement"
+    for r, (fit, i, on, shown) in enumerate(rows):
+        model = get_model(str(s.model.values[i]))
+        best = s.estimate.isel(run=i).sel(param=list(model.param_names)).values
+        for c, e in enumerate(shown):
+            n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
+            u = data.data_input.sel(experiment=e).values[:n]
+            y = data.data_output.sel(experiment=e).values[:n]
+            rec = recs.get(e)
+            channels = dict(rec.channels) if rec is not None else {}
+            if other in channels:
+                motion = {in_kind: u, other: channels[other]}
+            else:
+                op = DERIVABLE[(in_kind, other)]
+                motion = {
+                    in_kind: u,
+                    other: channel_inputs(u, dt, args["substeps"], args["hold"], operation=op)[0],
+                }
+            missing = [
+                ch
+                for ch in getattr(model, "channels", ())
+                if ch not in (*MOTION_KINDS, *channels) and ch not in dict(getattr(model, "optional", ()))
+            ]
+            # without the dataset file, whether the fit had its optional channels is unknown
+            unknown = stored is None and bool(getattr(model, "optional", ()))
+            pred = None
+            if not missing and not unknown:
+                pred = model.simulate(best, u, dt, **args, **_kinds(ds, model), channels=channels)
+            win = _loop_window(n, 1.0 / dt, whole)
+            own = "own" if e in on else "held out"
+            for k, (kind, unit) in enumerate((("displacement", x_unit), ("velocity", v_unit))[:panels]):
+                ax = axes[r, panels * c + k]
+                xs = motion[kind][win]
+                ax.plot(xs, y[win], **REFERENCE_STYLE, label="measured")
+                if pred is not None and np.all(np.isfinite(pred)):
+                    ax.plot(xs, pred[win], **FIT_STYLE, label="model")
+                elif pred is None:
+                    ax.text(
+                        0.5,
+                        0.05,
+                        "model needs a channel the store lacks",
+                        ha="center",
+                        fontsize=7,
+                        transform=ax.transAxes,
+                    )
+                ax.set_xlabel(f"{kind} ({unit})")
+                ax.set_ylabel(f_label)
+                ax.set_title(f"fit {fit}: {e} ({own})", fontsize=8)
+                ax.xaxis.set_major_locator(MaxNLocator(5))
+        for c in range(panels * len(shown), ncol):
+            axes[r, c].set_axis_off()
+    axes[0, 0].legend(fontsize=7)
+    span = "the whole record" if whole else f"{LOOP_WINDOW_S:g} s from the middle of each record"
+    fig.suptitle(f"{study}: force loops, measured and model ({span})")
+    return fig
+
+
 def _widest_fit(preds: dict) -> str:
     """The fit trained on the most experiments (the first such): the one whose residuals say most."""
     return max(preds, key=lambda f: len(preds[f][0].split("+")))
@@ -544,6 +694,11 @@ def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tu
             yield f"{study}_residuals", fit_residuals(sub, preds, _widest_fit(preds), study)
             if kind == "fits" and "valve_boucwen" in s.model.values:
                 yield f"{study}_hysteresis", valve_loops(sub, study, summary=s)
+            kinds = signal_kinds(sub)
+            if kind == "fits" and kinds[0] in MOTION_KINDS and kinds[1] == "force":
+                loops = damper_loops(sub, study, summary=s)
+                if loops is not None:
+                    yield f"{study}_loops", loops
         elif kind == "de_settings":
             title = f"{study}: convergence per DE setting"
             yield f"{study}_convergence", convergence(sub, "de_setting", title, summary=s)

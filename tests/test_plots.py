@@ -11,7 +11,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from pipeline.plots import figures, frf_name, residual_correlations, residual_figure
 from pipeline.results import open_results
 
-from .tiny_stores import KINDS, tiny_store
+from .tiny_stores import FAST_DE, KINDS, tiny_store
 
 
 def slow_correlations(u, e, max_lag):
@@ -163,3 +163,52 @@ def test_figures_draw_the_runs_the_tables_name(tmp_path_factory):
     x, y = fig.axes[0].get_lines()[1].get_data()
     start = round(x[0] / float(ds.attrs["dt"]))
     np.testing.assert_allclose(y, pred[start : start + len(y)], rtol=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("input_kind", ["displacement", "velocity"])
+def test_damper_loops_of_a_motion_driven_fit(input_kind, tmp_path):
+    """Force-displacement and force-velocity loops, measured and model, with units on every axis;
+    the model line is the table's lowest-cost vector simulated on the record."""
+    from pipeline.config import compose_app
+    from pipeline.data import make_dataset, save
+    from pipeline.models import get_model
+    from pipeline.models.inputs import channel_inputs
+    from pipeline.sweep import run
+    from pipeline.tables import build_tables
+
+    model = get_model("boucwen_damper")
+    true = np.array([2.0, 1.0, 0.0, 300.0, 1.0, 5.0, 50.0, 2.0])
+    dt, t = 0.005, np.arange(400) * 0.005
+    inputs, outputs = {}, {}
+    for label, amp in (("small", 0.5), ("large", 1.5)):
+        x = amp * np.sin(2 * np.pi * 1.5 * t)
+        u = x if input_kind == "displacement" else np.gradient(x, dt)
+        inputs[label] = u
+        outputs[label] = model.simulate(true, u, dt, input_kind=input_kind, output_kind="force")
+    unit = "cm" if input_kind == "displacement" else "cm/s"
+    ds = make_dataset(
+        inputs, outputs, 1 / dt, input_kind, "force", attrs={"input_units": unit, "output_units": "N"}
+    )
+    path = save(ds, tmp_path / "damper.nc")
+    overrides = ["+sweep=identify", "model=boucwen_damper", "sweep.seeds=1", f"data.path={path}", *FAST_DE]
+    run(compose_app(overrides, tmp_path / "out"), progress=False)
+    store = open_results(tmp_path / "out")
+    made = dict(figures(store))
+    fig = made["identify_loops"]
+    assert "force loops, measured and model" in fig.get_suptitle()
+    labels = {(ax.get_xlabel(), ax.get_ylabel()) for ax in fig.axes if ax.axison}
+    assert labels == {("displacement (cm)", "force (N)"), ("velocity (cm/s)", "force (N)")}
+    # rows: the fits of the table; the first panel is fit "all" on its first own experiment
+    table = build_tables(store)["identify_fits"]
+    assert len(fig.axes) == len(table) * 4
+    assert fig.axes[0].get_title() == "fit all: small (own)"
+    measured, fitted = fig.axes[0].get_lines()[:2]
+    assert (measured.get_label(), fitted.get_label()) == ("measured", "model")
+    best = table.loc["all", list(model.param_names)].to_numpy(float)
+    pred = model.simulate(best, inputs["small"], dt, input_kind=input_kind, output_kind="force")
+    np.testing.assert_allclose(fitted.get_ydata(), pred, rtol=1e-12)
+    disp = inputs["small"] if input_kind == "displacement" else None
+    if disp is None:
+        disp = channel_inputs(inputs["small"], dt, 1, "zoh", operation="integral")[0]
+    np.testing.assert_allclose(fitted.get_xdata(), disp, rtol=1e-12)
