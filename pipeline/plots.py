@@ -558,10 +558,17 @@ def _loop_window(n: int, fs: float, whole: bool) -> slice:
     return slice(start, start + k)
 
 
+def _same_record(data: xr.Dataset, a: str, b: str) -> bool:
+    """Whether experiments ``a`` and ``b`` of the stored data hold the same input and output."""
+    pair = data.sel(experiment=[a, b])
+    return all(np.array_equal(*pair[v].values, equal_nan=True) for v in ("data_input", "data_output"))
+
+
 def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> Figure | None:
     """Force against displacement and force against velocity, measured against model, for every fit
     of a motion-driven study (displacement or velocity in, force out): per fit (rows) its first
-    fitted-on experiment and its first held-out one, each the lowest-cost run's prediction.
+    fitted-on experiment and its first held-out one (not a view of the same record), each the
+    lowest-cost run's prediction.
 
     The motion the model saw is rebuilt as it was (:func:`pipeline.models.inputs.channel_inputs`):
     the recorded channel, and the other one derived with the store's input hold, or read from the
@@ -596,8 +603,10 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
         if i is None:
             continue
         on = str(s.fitted_on.values[i]).split("+")
-        shown = [e for e in labels if e in on][:1] + [e for e in labels if e not in on][:1]
-        rows.append((fit, i, on, shown))
+        own = [e for e in labels if e in on][:1]
+        # a view of the same record (another weight window) would draw the same loops again
+        held = [e for e in labels if e not in on and not any(_same_record(data, e, o) for o in own)]
+        rows.append((fit, i, on, own + held[:1]))
     if not rows:
         return None
     model0 = get_model(str(s.model.values[rows[0][1]]))

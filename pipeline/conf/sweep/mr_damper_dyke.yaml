@@ -19,10 +19,15 @@
 # freed in the same boxes (alpha_b [1, 1e5] N/cm/V, c0b, c1b [1e-2, 1e3] N s/cm/V, eta [1, 1e4] /s:
 # a driver lag from 0.1 ms to 1 s), and A is fixed at the paper's 301: A and alpha are redundant
 # (z -> s z scales them apart), as in boucwen_damper.
-# Box (boucwen_damper): the model file's (c0 up to 100 N s/cm, alpha up to 1e4 N/cm, beta, gamma
-# [1e-3, 1e4], log), which holds this record's magnitudes too.
+# Box (boucwen_damper): the model file's (c0 up to 100 N s/cm, k0 within 50 N/cm, alpha up to 1e4
+# N/cm, beta, gamma [1e-3, 1e4], log): a study's own model takes its file's box, and per-study boxes
+# are not supported. Its fit on ranran_50_fit ends on the edges of k0 (lower) and alpha (upper), so
+# its figures are those of a constant-parameter model held in a box written for the Keio damper.
 # Inputs: the displacement is an anti-aliased (100 Hz) record of a continuous stroke, interpolated
-# linearly; the velocity is the providers' (the `velocity` channel). RK4 at the sample rate, 1 substep.
+# linearly; the velocity is the providers' (the `velocity` channel). RK4 at the sample rate, 1 substep:
+# enough for ranran_50 (the voltage fit's mse_ranran_50_test is the same at 4 substeps), but the best
+# Spencer vector diverges on ransim_u (faster strokes, up to 95 cm/s against 59), so that column is inf;
+# re-simulated at 2 substeps it scores 10.5 % there. Give data.substeps=2 for a test on ransim_u.
 defaults:
   - override /model: spencer_damper
 
