@@ -444,26 +444,54 @@ def rc_column(root: str | Path | None = None) -> xr.Dataset:
 #: the six impact tests, with magnet (mag) and without (mec)
 DUFFING_HITS = ("mag_t1", "mag_t2", "mag_t3", "mec_t1", "mec_t2", "mec_t3")
 #: seconds of each hit kept from the impact on
-DUFFING_DURATION_S = 1.0
+DUFFING_DURATION_S = 0.3
+#: cut-off (Hz) of the zero-phase low-pass that keeps the first bending mode of the velocity
+DUFFING_LOWPASS_HZ = 400.0
 
 
-def duffing_beam(root: str | Path | None = None, *, duration: float = DUFFING_DURATION_S) -> xr.Dataset:
+def duffing_beam(
+    root: str | Path | None = None,
+    *,
+    duration: float = DUFFING_DURATION_S,
+    lowpass_hz: float | None = DUFFING_LOWPASS_HZ,
+    flip_velocity: bool = True,
+) -> xr.Dataset:
     """Impact-hammer tests of a clamped-clamped beam with (``mag_t1..3``) and without
     (``mec_t1..3``) a permanent magnet acting on it: input hammer force (N), output beam velocity
     (m/s, laser vibrometer), fs = 10 kHz; one experiment per hit.
 
     Each record starts at its impact (the hammer force is 5-7 N at the first sample and peaks at
     sample 4 or 5), so a model started from rest there sees the whole hit. Only the first
-    ``duration`` seconds are kept (default 1 s, 10 000 samples): by then the velocity envelope has
-    fallen to 6-10 % of its peak (first mode near 140 Hz, lightly damped), the amplitudes where a
-    hardening spring matters are over, and the rest is sensor noise around a small ringing
-    (``mec_t1`` has a second, light hit at 5.3 s, which is left out this way).
+    ``duration`` seconds are kept (default 0.3 s, 3000 samples, about 40 cycles of the first mode
+    near 130-140 Hz): the velocity envelope falls to about a third of its peak by then, so they hold
+    the amplitudes where a hardening spring matters; over a longer lightly damped ringing a
+    frequency error of a fraction of a hertz dephases the whole tail, which leaves the least-squares
+    cost a needle of a minimum (``mec_t1`` also has a second, light hit at 5.3 s).
+
+    The velocity holds more than the first mode: Welch spectra of the first second peak at 129-139
+    Hz (88-94 % of the power), 366, 491 and 903-908 Hz (most of the rest). A single-mode model
+    cannot follow the higher modes, so by default the velocity is low-passed at ``lowpass_hz`` =
+    400 Hz (4th-order Butterworth run forwards and backwards, zero phase, :func:`scipy.signal.sosfiltfilt`
+    over the whole 10 s record before cutting it); ``lowpass_hz=None`` keeps it as measured. The
+    force is kept as measured. The attribute ``output_lowpass_hz`` says which (0: none).
+
+    Sign: the first bending mode of a clamped-clamped beam has one sign along the span, so its
+    velocity right after a push has the sign of the force wherever it is measured; the recorded
+    first-mode response is the opposite (after a brief positive blip at samples 3-4, during the
+    hammer's contact, the velocity reaches -0.198 m/s at sample 10 of ``mag_t1`` and the low-passed
+    velocity is -0.088 m/s at sample 11, with the force positive throughout): the vibrometer's axis
+    points against the hammer's. The loader returns ``-v`` (attribute ``output_sign = -1``;
+    ``flip_velocity=False`` keeps the recorded sign).
 
     Parameters
     ----------
     root : the ``duffing_beam_magnetic`` folder (default ``shared_data_root() / "duffing_beam_magnetic"``).
     duration : seconds kept from each record's start, ``0 < duration <= 10``.
+    lowpass_hz : the velocity's low-pass cut-off in Hz, below the Nyquist frequency (5 kHz), or None.
+    flip_velocity : return ``-v`` (default) or the velocity as recorded.
     """
+    from scipy import signal
+
     folder = _folder(root, "duffing_beam_magnetic")
     f = _npz(folder / "impact_tests.npz")
     dt = float(np.median(np.diff(f[f"{DUFFING_HITS[0]}_t_s"])))
@@ -472,12 +500,19 @@ def duffing_beam(root: str | Path | None = None, *, duration: float = DUFFING_DU
     n = round(duration * fs)
     if not 2 <= n <= n_all:
         raise ValueError(f"duration = {duration!r} s must keep between 2 and {n_all} samples at {fs} Hz")
+    if lowpass_hz is not None and not 0 < lowpass_hz < fs / 2:
+        raise ValueError(
+            f"lowpass_hz = {lowpass_hz!r} must be between 0 and the Nyquist frequency {fs / 2} Hz"
+        )
+    sos = signal.butter(4, lowpass_hz, fs=fs, output="sos") if lowpass_hz is not None else None
     forces, velocities = {}, {}
     for hit in DUFFING_HITS:
         t = f[f"{hit}_t_s"]
         data._check_time(t, fs, f"time of {hit}")
+        v = f[f"{hit}_velocity_m_per_s"]
         forces[hit] = f[f"{hit}_force_N"][:n]
-        velocities[hit] = f[f"{hit}_velocity_m_per_s"][:n]
+        v = signal.sosfiltfilt(sos, v) if sos is not None else v
+        velocities[hit] = (-v if flip_velocity else v)[:n]
     ds = data.make_dataset(
         forces,
         velocities,
@@ -491,6 +526,8 @@ def duffing_beam(root: str | Path | None = None, *, duration: float = DUFFING_DU
             "input_units": "N",
             "output_units": "m/s",
             "duration_s": float(duration),
+            "output_lowpass_hz": float(lowpass_hz or 0.0),
+            "output_sign": -1 if flip_velocity else 1,
         },
     )
     return ds.assign_coords(magnet=("experiment", np.array([h.startswith("mag") for h in DUFFING_HITS])))

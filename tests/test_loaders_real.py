@@ -122,15 +122,33 @@ def test_duffing_beam_one_experiment_per_hit():
     ds = loaders.duffing_beam(root)
     assert ds.attrs["fs"] == 10000.0
     assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("force", "velocity")
-    assert lengths(ds) == dict.fromkeys(loaders.DUFFING_HITS, 10000)
+    assert lengths(ds) == dict.fromkeys(loaders.DUFFING_HITS, 3000)  # 0.3 s of each hit
     assert list(ds["magnet"].values) == [True] * 3 + [False] * 3
+    assert (ds.attrs["output_lowpass_hz"], ds.attrs["output_sign"]) == (400.0, -1)
     hit = data.records(ds, "mag_t1")[0]
-    # the hammer force starts the record and peaks at sample 4 (25.0366 N)
+    # the hammer force starts the record and peaks at sample 4 (25.0366 N), as measured
     assert hit.input[0] == 4.898224 and int(np.argmax(hit.input)) == 4 and hit.input[4] == 25.0366
-    assert np.abs(hit.output).max() == pytest.approx(0.1982115)
+    with np.load(root / "impact_tests.npz") as f:
+        raw = f["mag_t1_velocity_m_per_s"]
+    # as recorded the first-mode response opposes the push: -0.198 m/s at sample 10; flipped here
+    assert int(np.argmin(raw[:20])) == 10 and raw[10] == -0.1982115
+    assert hit.output[11] == pytest.approx(0.088, abs=5e-4)  # low-passed and flipped
+    plain = data.records(loaders.duffing_beam(root, lowpass_hz=None), "mag_t1")[0]
+    np.testing.assert_array_equal(plain.output, -raw[:3000])
+    asis = data.records(loaders.duffing_beam(root, lowpass_hz=None, flip_velocity=False), "mag_t1")[0]
+    np.testing.assert_array_equal(asis.output, raw[:3000])
+    # the low-pass keeps the first mode (near 130 Hz) and removes the 900 Hz one
+    spectrum = lambda v: np.abs(np.fft.rfft(v, 2**14))  # noqa: E731
+    freq = np.fft.rfftfreq(2**14, 1e-4)
+    near = lambda f0: (freq > f0 - 40) & (freq < f0 + 40)  # noqa: E731
+    low, high = spectrum(hit.output), spectrum(plain.output)
+    assert low[near(130)].max() == pytest.approx(high[near(130)].max(), rel=0.02)
+    assert low[near(905)].max() < 0.05 * high[near(905)].max()
     assert lengths(loaders.duffing_beam(root, duration=0.5)) == dict.fromkeys(loaders.DUFFING_HITS, 5000)
     with pytest.raises(ValueError, match=r"duration = 20\.0 s must keep between 2 and 100000 samples"):
         loaders.duffing_beam(root, duration=20.0)
+    with pytest.raises(ValueError, match=r"lowpass_hz = 6000\.0 must be between 0 and the Nyquist"):
+        loaders.duffing_beam(root, lowpass_hz=6000.0)
 
 
 @pytest.mark.parametrize("name", ["mr_damper_dyke", "mr_damper_labcontrol", "rc_column", "duffing_beam"])
