@@ -3,10 +3,10 @@
 # (mec_t1..3): hammer force (N) in, beam velocity (m/s, laser vibrometer) out, 10 kHz, the first
 # 0.3 s of each hit; the loader low-passes the velocity at 400 Hz (zero phase) to keep the first
 # mode (129-139 Hz, 88-94 % of the power; the next are near 370, 490 and 905 Hz) and flips its sign
-# (the vibrometer's axis opposes the hammer's; pipeline.loaders.duffing_beam says why). Fits a single-mode hardening Duffing oscillator m x'' + c x' + k x + k3 x^3 = f,
-# read out as velocity, on each hit alone (one fit per hit) and scores it on every hit: the fits
-# table's mse_E of the fit named E is that hit's NMSE, the other columns how a hit's model
-# predicts the other hits.
+# (the vibrometer's axis opposes the hammer's; pipeline.loaders.duffing_beam says why). Fits a
+# single-mode hardening Duffing oscillator m x'' + c x' + k x + k3 x^3 = f, read out as velocity,
+# on each hit alone (one fit per hit) and scores it on every hit: the fits table's mse_E of the
+# fit named E is that hit's NMSE, the other columns how a hit's model predicts the other hits.
 # Write the data first:
 #
 #   python -m pipeline.loaders duffing_beam outputs/data/duffing_beam.zarr
