@@ -207,7 +207,9 @@ def test_every_sweep_file_is_global_and_composes(tmp_path):
     data = tmp_path / "d.csv"
     data.write_text("experiment,time,input,output\n")  # only its existence is checked here
     # the measured-data sweeps name files that only a loader writes: any existing file passes here
-    extra = {name: [f"data.path={data}"] for name in ("identify", "silverbox", "boucwen_benchmark")}
+    measured = ("identify", "silverbox", "boucwen_benchmark", "mr_damper_keio", "mr_damper_dyke")
+    measured += ("mr_damper_dyke_constant", "mr_damper_labcontrol", "rc_column", "duffing_beam")
+    extra = {name: [f"data.path={data}"] for name in measured}
     extra["diagnose"] = [f"data.path={data}", "diagnose.heldout=a"]
     for path in sweeps:
         app = compose_app([f"sweep={path.stem}", *extra.get(path.stem, [])], tmp_path)

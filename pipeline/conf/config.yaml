@@ -59,6 +59,8 @@ hydra:
         diagnose         sim-to-real gap: data.path=FILE model=NAME diagnose.heldout=LABEL
         blind            the diagnosis checked on withheld-effect datasets
         silverbox, boucwen_benchmark    the real-data identifications
+        mr_damper_keio, mr_damper_dyke, mr_damper_dyke_constant, mr_damper_labcontrol, rc_column,
+        duffing_beam                    hysteretic real data (README "Real datasets")
 
       Common overrides:
         sweep.seeds=K  de.generations=G  de.pop_size=S  de.F=0.5  de.CR=0.9  de=paper|default|best|jde
