@@ -2,8 +2,8 @@
 
 The shared data root is found through one setting, :func:`shared_data_root`: the environment
 variable ``PIPELINE_SHARED_DATA``, else the ``shared/data`` folder beside the repository. Each loader
-takes its data set's folder (default: ``shared_data_root() / NAME``) and returns a validated
-:class:`xarray.Dataset`.
+takes its data set's folder (default: that folder under ``shared_data_root()``, named in each
+loader's docstring) and returns a validated :class:`xarray.Dataset`.
 
 Command line: ``python -m pipeline.loaders NAME OUT [--root DIR] [--segment EXP:START:STOP ...]``
 writes data set ``NAME`` (one of :data:`LOADERS`) to ``OUT`` (``.zarr``, ``.nc`` or ``.csv``), for
@@ -603,7 +603,8 @@ def cut_segment(
     return data.validate(out.assign_coords(coords))
 
 
-#: data set name (also its folder under the shared data root) -> loader
+#: data set name -> loader (each reads its own folder under the shared data root: the name, or
+#: ``mr_damper_dyke_nees``, ``rc_column_cyclic_peer``, ``duffing_beam_magnetic``)
 LOADERS: dict[str, Callable[..., xr.Dataset]] = {
     "silverbox": silverbox,
     "boucwen_benchmark": boucwen_benchmark,
