@@ -644,7 +644,7 @@ def main(argv: list[str] | None = None, prog: str = "python -m pipeline.loaders"
         "--root",
         type=Path,
         default=None,
-        help=f"the data set's folder (default: ${ENV_VAR}/NAME or shared/data/NAME beside the repository)",
+        help=f"the data set's folder (default: its folder under ${ENV_VAR} or shared/data by the repository)",
     )
     parser.add_argument(
         "--segment",
