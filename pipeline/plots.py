@@ -29,6 +29,9 @@ LOOP_WINDOW_S = 4.0
 #: the kinds of a motion-driven record (a damper, a structural member): its loops are force
 #: against displacement and against velocity
 MOTION_KINDS = ("displacement", "velocity")
+#: experiments drawn at most per fit figure (a dataset of 65 tests would give a figure 30,000 px
+#: wide): the fitted-on ones first, then the others in store order; the title says how many
+MAX_PANELS = 6
 #: the frequency-response function of an (input kind, output kind) pair
 FRF_NAMES = {
     ("force", "displacement"): "receptance",
@@ -377,31 +380,69 @@ def residual_figure(
     return fig
 
 
+def _shown_experiments(labels: list[str], fitted_on: list[str]) -> list[str]:
+    """At most :data:`MAX_PANELS` experiments: those any fit was fitted on first, then the rest,
+    each group in store order."""
+    on = {e for f in fitted_on for e in f.split("+")}
+    return ([e for e in labels if e in on] + [e for e in labels if e not in on])[:MAX_PANELS]
+
+
 def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> dict:
-    """Per fit of a study: its lowest-cost run's fitted-on experiments and its
-    prediction of every experiment, ``{fit: (fitted_on, {experiment: (u, y, prediction)})}``."""
+    """Per fit of a study: its lowest-cost run's fitted-on experiments and its prediction of the
+    experiments shown (:func:`_shown_experiments`), ``{fit: (fitted_on, {experiment: (u, y,
+    prediction)})}``. Extra input channels (a damper's voltage) are read from the dataset file
+    (:func:`_stored_dataset`); a model that needs a channel neither the store nor the file has gets
+    a NaN prediction (not drawn) rather than one simulated without it."""
     s = summarize(ds) if summary is None else summary
     dt = float(ds.attrs["dt"])
     data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
     sel = np.flatnonzero(s.study.values == study)
-    out = {}
+    best_runs = {}
     for fit, at in groups(fit_labels(s)[sel], sort=False).items():
         i = lowest_cost(s, sel[at])
-        if i is None:
-            continue
+        if i is not None:
+            best_runs[fit] = i
+    labels = [str(e) for e in data.experiment.values]
+    shown = _shown_experiments(labels, [str(s.fitted_on.values[i]) for i in best_runs.values()])
+    stored = None
+    out = {}
+    for fit, i in best_runs.items():
         model = get_model(str(s.model.values[i]))
         best = s.estimate.isel(run=i).sel(param=list(model.param_names)).values
+        needs = [
+            ch
+            for ch in getattr(model, "channels", ())
+            if ch not in (*MOTION_KINDS, *model.input_kinds)
+            and ch not in dict(getattr(model, "optional", ()))
+        ]
+        if (needs or getattr(model, "optional", ())) and stored is None:
+            stored = _stored_dataset(ds) or False
+        recs = {}
+        if stored:
+            from pipeline import data as data_mod
+
+            recs = {r.label: r for r in data_mod.records(stored)}
         preds = {}
-        for e in data.experiment.values:
+        for e in shown:
             n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
             u = data.data_input.sel(experiment=e).values[:n]
-            preds[str(e)] = (
-                u,
-                data.data_output.sel(experiment=e).values[:n],
-                model.simulate(best, u, dt, **_model_args(ds), **_kinds(ds, model)),
-            )
+            rec = recs.get(e)
+            channels = dict(rec.channels) if rec is not None and rec.channels else {}  # as the run had them
+            if any(ch not in channels for ch in needs) or (getattr(model, "optional", ()) and not stored):
+                pred = np.full(n, np.nan)  # its channels are unknown: no prediction passed off as the model's
+            else:
+                extra = {"channels": channels} if channels else {}
+                pred = model.simulate(best, u, dt, **_model_args(ds), **_kinds(ds, model), **extra)
+            preds[e] = (u, data.data_output.sel(experiment=e).values[:n], pred)
         out[fit] = (str(s.fitted_on.values[i]), preds)
     return out
+
+
+def _of_all(ds: xr.Dataset, preds: dict) -> str:
+    """``" (6 of 65 experiments)"`` when the figure shows only some of the store's experiments."""
+    n_all = ds.sizes.get("experiment", 0)
+    n = len(next(iter(preds.values()))[1]) if preds else 0
+    return f" ({n} of {n_all} experiments)" if n < n_all else ""
 
 
 def _own(fitted_on: str, e: str) -> str:
@@ -412,7 +453,7 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     """Measured against predicted output per fit (rows) and experiment (columns), over a window of
     :data:`WINDOW_S` seconds in the middle of each record (the strong part of a seismic-like record)."""
     fs = 1.0 / float(ds.attrs["dt"])
-    labels = [str(e) for e in ds.experiment.values]
+    labels = list(next(iter(preds.values()))[1])
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False)
     n_win = round(WINDOW_S * fs)
@@ -437,7 +478,7 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
         f"{', '.join(labels)}: {span} record{'s' if len(labels) > 1 else ''}"
         for span, labels in spans.items()
     )
-    fig.suptitle(f"{title}\nshown: {shown}", fontsize=10)
+    fig.suptitle(f"{title}{_of_all(ds, preds)}\nshown: {shown}", fontsize=10)
     return fig
 
 
@@ -450,7 +491,7 @@ def frf(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     """The H1 estimate (Welch) of the input-to-output frequency response, measured against predicted,
     per fit and experiment (Figs 10-16), named by the records' kinds (receptance, transmissibility...)."""
     fs = 1.0 / float(ds.attrs["dt"])
-    labels = [str(e) for e in ds.experiment.values]
+    labels = list(next(iter(preds.values()))[1])
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.4 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False, sharex=True)
     out_u, in_u = signal_units(ds, "output"), signal_units(ds, "input")
@@ -471,16 +512,22 @@ def frf(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     for ax in axes[-1]:
         ax.set_xlabel("frequency (Hz)")
         ax.set_xlim(0, min(fs / 2, 60.0) if signal_kinds(ds)[0] == "base_acceleration" else fs / 2)
-    fig.suptitle(f"{title}: {frf_name(ds)} |H1| measured and predicted")
+    fig.suptitle(f"{title}: {frf_name(ds)} |H1| measured and predicted{_of_all(ds, preds)}")
     return fig
 
 
 def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str) -> Figure:
     """:func:`residual_figure` of one fit's lowest-cost run on every experiment."""
     fitted_on, per_exp = preds[fit]
-    records = {f"{e} ({_own(fitted_on, e)})": (u, y - p) for e, (u, y, p) in per_exp.items()}
+    records = {
+        f"{e} ({_own(fitted_on, e)})": (u, y - p)
+        for e, (u, y, p) in per_exp.items()
+        if np.all(np.isfinite(p))
+    }
     return residual_figure(
-        records, title=f"{title}: residuals of fit {fit!r} (on {fitted_on})", dt=float(ds.attrs["dt"])
+        records,
+        title=f"{title}: residuals of fit {fit!r} (on {fitted_on}){_of_all(ds, preds)}",
+        dt=float(ds.attrs["dt"]),
     )
 
 
