@@ -21,7 +21,7 @@ import math
 import re
 import types
 import typing
-from dataclasses import MISSING, Field, dataclass, field, fields, is_dataclass, make_dataclass
+from dataclasses import MISSING, Field, dataclass, field, fields, is_dataclass, make_dataclass, replace
 from pathlib import Path
 from typing import Any, Union
 
@@ -398,6 +398,30 @@ def _model_config(tree: dict, key: str = "model") -> ModelConfig:
     return ModelConfig(name=name, param_names=tuple(model.param_names), module=str(module), **columns)
 
 
+def _user_bounds(tree: dict, model: ModelConfig, overrides: list[str]) -> tuple[bool, ...]:
+    """Per parameter, whether the user set its box: a ``model.params.NAME`` override (``.lower``,
+    ``.upper`` or the whole entry) on the command line, or bounds other than those of
+    ``conf/model/NAME.yaml`` (a sweep file's). A model without a file: every box is the user's."""
+    named = set()
+    for o in overrides:
+        parts = o.lstrip("+~").split("=")[0].split(".")
+        if (
+            len(parts) >= 3
+            and parts[:2] == ["model", "params"]
+            and (len(parts) == 3 or parts[3] in ("lower", "upper"))
+        ):
+            named.add(parts[2])
+    path = CONF_DIR / "model" / f"{model.name}.yaml"
+    if model.module or not path.exists():
+        return (True,) * len(model.param_names)
+    file_params = _model_file(model.name)["params"]
+    out = []
+    for p, lo, hi in zip(model.param_names, model.lower, model.upper, strict=True):
+        f = file_params.get(p, {})
+        out.append(p in named or (float(f.get("lower", lo)), float(f.get("upper", hi))) != (lo, hi))
+    return tuple(out)
+
+
 def _de_config(values: dict, key: str = "de") -> DEConfig:
     de = build(DEConfig, values, key)
     try:
@@ -565,8 +589,10 @@ def from_hydra(
         diagnose = _diagnose_config(tree.get("diagnose") or {}, tree["sweep"])
     elif tree.get("sweep") is not None:
         sweep = SweepConfig(tree["sweep"]["name"], _study_configs(tree["sweep"], de, de_from_command_line))
+    model = _model_config(tree["model"])
+    model = replace(model, user_bounds=_user_bounds(tree["model"], model, overrides))
     return AppConfig(
-        model=_model_config(tree["model"]),
+        model=model,
         data=_data_config(tree["data"]),
         de=de,
         cluster=_cluster_config(tree["cluster"]),

@@ -21,6 +21,8 @@ import xarray as xr
 from pipeline.cluster import executor
 from pipeline.config import AppConfig, ConfigError
 from pipeline.data import experiment_arrays
+from pipeline.databox import diagnosis_box
+from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
 from pipeline.models import effects
 from pipeline.runner import RunSpec
@@ -156,9 +158,14 @@ def _check_nominal(app: AppConfig, what: str) -> None:
 
 def _diagnose_kwargs(app: AppConfig) -> dict:
     d, m = app.diagnose, app.model
+    # a measured record: the data box (pipeline.databox) wherever the user set no bounds
+    n = len(m.param_names)
+    user = (
+        (m.user_bounds or (False,) * n) if app.data.kind == "file" and app.data.box == "auto" else (True,) * n
+    )
     return dict(
         # the nominal box and fixed parameters from conf/model/NAME.yaml and its command-line overrides
-        bounds={p: (lo, hi) for p, lo, hi in zip(m.param_names, m.lower, m.upper, strict=True)},
+        bounds={p: (lo, hi) for p, lo, hi, u in zip(m.param_names, m.lower, m.upper, user, strict=True) if u},
         fixed={p: ref for p, ref, free in zip(m.param_names, m.reference, m.free, strict=True) if not free},
         seeds=d.seeds,
         pop_size=app.de.pop_size,
@@ -202,6 +209,17 @@ def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None)
         )
     if len(labels) < 2:
         raise ConfigError(f"the diagnosis needs at least two experiments; the dataset has {labels}")
+    try:  # degenerate input, and a record that gives no data box, refused before anything is written
+        check_diagnosable(dataset, app.model.name, app.diagnose.heldout)
+        diagnosis_box(
+            app.model.name,
+            dataset,
+            [e for e in labels if e != app.diagnose.heldout],
+            _diagnose_kwargs(app)["bounds"],
+            app.data.input_hold,
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
     app.output_dir.mkdir(parents=True, exist_ok=True)
     path = app.output_dir / app.store_name
     start = time.perf_counter()

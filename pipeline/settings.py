@@ -68,6 +68,13 @@ class ModelConfig:
     scale: tuple[str, ...] = ()
     #: the module that defines a family outside the package ("" for the package's own)
     module: str = ""
+    #: per parameter, whether the user set its box (``model.params.NAME.lower`` or ``.upper`` on the
+    #: command line or in a sweep file); empty: none. The others take the data box
+    #: (:mod:`pipeline.databox`) when a measured record is fitted and ``data.box=auto``
+    user_bounds: tuple[bool, ...] = ()
+    #: per parameter, where its box came from: "data", "user" or "model" (:func:`pipeline.databox.resolve`);
+    #: empty: not resolved (the model file's box, or the user's)
+    box_source: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,10 @@ class DataConfig:
     periods: int = checked(3, ge=1)
     #: samples at the start of every simulated record left out of the cost and the scores
     warmup: int = checked(0, ge=0)
+    #: the search box of a fit of a measured record (data.kind=file): "auto" derives it from the
+    #: record (pipeline/databox.py) for every parameter whose bounds the user did not set; "model"
+    #: keeps conf/model/NAME.yaml's (and the sweep file's) box
+    box: str = checked("auto", one_of=("auto", "model"))
 
     @property
     def dt(self) -> float:

@@ -40,6 +40,7 @@ from tqdm import tqdm
 from pipeline.cluster import executor
 from pipeline.data import check_identifiable, describe
 from pipeline.data import records as data_records
+from pipeline.databox import resolve as resolve_box
 from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
@@ -429,6 +430,12 @@ def store_attrs(
             else {}
         ),
         "config": json.dumps(app.resolved, default=str),
+        # where each parameter's box came from (pipeline.databox): data, user or model
+        **(
+            {"search_box": json.dumps(dict(zip(app.model.param_names, app.model.box_source, strict=True)))}
+            if app.model.box_source
+            else {}
+        ),
         "identity": json.dumps(ident),
         **prov,
     }
@@ -749,6 +756,7 @@ def run(
         dataset = load_dataset(app)
         if dataset is not None:
             check_models_fit_data(app, dataset)
+            app = resolve_box(app, dataset)  # the data box where the user set no bounds
         stages = plan(app, dataset)
         keys = [s.key for st in stages for s in st.specs]
         ident = identity(app, dataset, keys)

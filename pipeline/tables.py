@@ -8,6 +8,7 @@ diverged) and ``compact``, the columns of the terminal view (:func:`terminal_vie
 writes the full table as Markdown and CSV.
 """
 
+import json
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -436,6 +437,17 @@ def output_variances(ds: xr.Dataset) -> dict[str, float]:
     return out
 
 
+def box_label(ds: xr.Dataset) -> str:
+    """Where the store's search box came from, from its ``search_box`` attribute
+    (:func:`pipeline.databox.summary`): ``data``, ``user``, ``model`` or a mix naming the
+    parameters; ``config`` for a store without the attribute (a simulated study, or made before data
+    boxes: the box its configuration gave)."""
+    from pipeline.databox import summary
+
+    raw = ds.attrs.get("search_box")
+    return summary(json.loads(raw)) if raw else "config"
+
+
 def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = None) -> pd.DataFrame:
     """Per fit of a ``fits`` study, the lowest-cost run over its seeds: its parameters, those on the
     search box, its eq. 8 MSE and fit 100 (1 - NRMSE) on every experiment (own and cross), the RMS
@@ -454,6 +466,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
     labels = [str(e) for e in s["experiment"].values]
     bad = diverged(s)
     mse, fit_pct = s.mse.values, s.fit_percent.values
+    box = box_label(s)
     rows = []
     for fit, at in groups(fits[sel], sort=False).items():
         at = sel[at]
@@ -466,6 +479,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
             "fit": fit,
             "fitted_on": str(s.fitted_on.values[j]),
             "model": str(s.model.values[j]),
+            "box": box,
             "seeds": int(at.size),
             "diverged": int(at.size - ok.size),
             "best_cost": float(s.cost.values[i]) if i is not None else np.nan,
@@ -492,7 +506,9 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         s,
         sel,
         f"Per fit, the lowest-cost run of its {_seeds_phrase(table.seeds)} (each run's final estimate):"
-        " parameter columns, on_edge (parameters within"
+        " parameter columns, box (where the search box came from: data = derived from the record,"
+        " pipeline/databox.py; user = set on the command line or in the sweep file; model ="
+        " conf/model/NAME.yaml), on_edge (parameters within"
         f" {EDGE_TOL:.1%} of the box width of a search bound), best_cost (the fitted cost: eq. 8 MSE"
         " summed over the fitted experiments, + penalty); per experiment E: mse_E (eq. 8, %), fit%_E"
         " = 100 (1 - NRMSE), rmse_E in output units; std_*: spread (ddof=1) across seeds.",
@@ -500,7 +516,7 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
     table.attrs["compact"] = [
         c
         for c in table.columns
-        if c in ("fitted_on", "model", "seeds", "diverged", "best_cost", "on_edge")
+        if c in ("fitted_on", "model", "box", "seeds", "diverged", "best_cost", "on_edge")
         or c.startswith(("mse_", "fit%_"))
     ]
     return table

@@ -55,9 +55,11 @@ import numpy as np
 import xarray as xr
 
 from pipeline.data import experiment_arrays
+from pipeline.databox import diagnosis_box
 from pipeline.diagnose import gap as gapmod
 from pipeline.diagnose import where as wheremod
 from pipeline.diagnose import which as whichmod
+from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.fitting import FitFn, FitJob, FitResult, job_seed
 from pipeline.models import effects, get_model
 
@@ -228,7 +230,8 @@ def diagnose(
     top_k : candidates refitted per round.
     max_effects : effects accepted at most (1 or 2 rounds; more rounds are allowed).
     candidates : effects to consider (default: every effect the family takes).
-    bounds : nominal search box ``{param: (lo, hi)}`` (default :data:`NOMINAL_BOUNDS`).
+    bounds : nominal search box ``{param: (lo, hi)}``, per parameter; the others take the data box
+        of the training experiments (:func:`pipeline.databox.diagnosis_box`).
     fixed : nominal parameters held at a known value (``{"m": 1.0}``).
     substeps : RK4 steps per sample in every fit.
     hold : input hold between samples, ``"zoh"`` (default) or ``"linear"``.
@@ -251,6 +254,7 @@ def diagnose(
         (noise floors, integrator step, identifiability), ``settings`` and ``timing``.
     """
     t_start = time.perf_counter()
+    check_diagnosable(dataset, nominal, heldout)  # degenerate input refused before any fit
     if nominal not in effects.FAMILIES:
         raise ValueError(
             f"nominal model {nominal!r} has no effect library; known: {', '.join(effects.FAMILIES)}"
@@ -299,8 +303,8 @@ def diagnose(
 
     # ---- 1. baseline -------------------------------------------------------------------------
     names = fam.nominal_params
-    box = dict(NOMINAL_BOUNDS[nominal])
-    box.update(dict(bounds or {}))
+    box, box_source = diagnosis_box(nominal, dataset, d.train, bounds, hold)  # the user's bounds win
+    settings["search_box"] = {"source": box_source, "bounds": box}
     lower = np.array([box[p][0] for p in names], float)
     upper = np.array([box[p][1] for p in names], float)
     fixed = dict(fixed or {})

@@ -12,6 +12,9 @@ input_hold: zoh
 periods: 3
 # samples at the start of every simulated record left out of the cost and the scores
 warmup: 0
+# the search box: auto takes it from the record (pipeline/databox.py) for every parameter whose
+# bounds are not set on the command line or in a sweep file; model keeps conf/model/NAME.yaml's
+box: auto
 # for CSV files only, which cannot carry them (Zarr and NetCDF files say their own):
 # data.input_kind=force data.output_kind=displacement, data.input_channels=[voltage]
 input_kind: null

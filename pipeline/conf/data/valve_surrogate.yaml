@@ -17,6 +17,8 @@ input_hold: zoh
 periods: 3
 # samples at the start of every simulated record left out of the cost and the scores
 warmup: 0
+# the search box (a data box applies to measured records only, data.kind=file)
+box: auto
 # the record's kinds and a CSV's extra input channels (null: the model's defaults; a file says its own)
 input_kind: null
 output_kind: null
