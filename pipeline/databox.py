@@ -17,7 +17,8 @@ sets none gets one from the record itself:
 
    .. math:: \\min_{m, c, k} \\sum_j \\gamma_j^2 \\, |1 - H_x(\\omega_j) D(\\omega_j)|^2,
 
-   over the lines where the input has power (at least :data:`POWER_FLOOR` of its peak density),
+   over the lines where the input has power (at least :data:`POWER_FLOOR` of its peak density)
+   below :data:`MAX_BAND` of the Nyquist frequency (above it the sampled response is aliased),
    weighted by the coherence :math:`\\gamma_j^2` (lines where noise dominates count little). The RMS
    displacement ``x_rms`` is the record's own for a displacement output, else the fitted
    receptance's :math:`\\int |H_x|^2 S_{uu}\\,df`. For a motion-driven record with a force output
@@ -58,6 +59,9 @@ from pipeline.data import records as data_records
 FACTOR = 10.0
 #: lines whose input density is below this share of its peak are left out of the fit
 POWER_FLOOR = 1e-3
+#: lines above this fraction of the Nyquist frequency are left out: there the sampled response
+#: folds in the response beyond Nyquist (aliasing), which a continuous model's receptance lacks
+MAX_BAND = 0.5
 #: alpha A x_rms^2 of the paper's system (eq. 11, alpha 1.5, A 6680) under its Gaussian force of
 #: RMS 9.92 N at 250 Hz: 0.015-0.022 over the seeds 0-3 of 2500 samples
 G_REF = 0.017
@@ -166,7 +170,7 @@ def linear_scales(
             raise ValueError(f"no data box for output_kind={output_kind!r} of a {input_kind} input")
         f, suu, syy, suy = _spectra(recs, fs)
         omega = 2 * np.pi * f
-        sel = (f > 0) & (suu >= POWER_FLOOR * suu.max())
+        sel = (f > 0) & (f <= MAX_BAND * fs / 2) & (suu >= POWER_FLOOR * suu.max())
         if sel.sum() < 3:
             raise ValueError("the input has power on fewer than 3 lines: no linear fit for a data box")
         with np.errstate(divide="ignore", invalid="ignore"):
