@@ -264,7 +264,9 @@ def test_diagnose_names_a_hidden_cubic_stiffness(tmp_path):
 
 def test_diagnose_says_none_without_an_effect():
     ds = linear_dataset(None, None, seed=1)
-    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    # the DE's default population: with 16 members one of two seeds can stall on the m-k ridge
+    # (the data box's seed 0 at a training cost of 42 %), and an unconverged baseline is "unknown"
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **{**SMALL, "pop_size": 30})
     assert dg["effect"] == "none"
     assert dg["effects"] == []
     assert dg["gap"]["after"] == dg["gap"]["before"]

@@ -65,6 +65,7 @@ hydra:
         cluster=local|address|slurm|pbs|sync  cluster.n_workers=W  cluster.address=tcp://HOST:PORT
         model=NAME  model.params.NAME.lower=..  .upper=..  .free=false
         data.path=FILE  data.n_samples=N  data.input_hold=zoh|linear  seed=S
+        data.box=auto|model  a measured record's search box: from the record unless bounds are set
         hydra.run.dir=DIR   the output folder; rerunning into it resumes the sweep
 
       Examples:

@@ -2,6 +2,9 @@
 # Sim-to-real gap diagnosis of a dataset against a nominal model:
 #   python -m pipeline +sweep=diagnose data.path=FILE model=NAME diagnose.heldout=LABEL
 # Writes diagnosis.json, report.md with figures, and every DE fit to results.zarr.
+# The nominal's search box comes from the training experiments (pipeline/databox.py) wherever the
+# command line sets no bounds (diagnosis.json: settings.search_box); degenerate records are refused
+# before any fit (pipeline/diagnose/checks.py).
 sweep:
   name: diagnose
 diagnose:
