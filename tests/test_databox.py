@@ -173,3 +173,29 @@ def test_identify_converges_inside_the_data_box_and_the_table_says_so(tmp_path):
     est = table.loc["all", ["m", "c", "k"]].to_numpy(float)
     np.testing.assert_allclose(est, truth, rtol=0.02)
     assert table.loc["all", "on_edge"] == ""
+
+
+def test_the_diagnosis_command_passes_only_the_users_bounds(tmp_path):
+    from pipeline.diagnosis_sweep import _diagnose_kwargs
+
+    path = save(linear_record(), tmp_path / "rec.nc")
+    base = ["+sweep=diagnose", f"data.path={path}", "model=linear", "diagnose.heldout=high"]
+    assert _diagnose_kwargs(compose_app(base, tmp_path / "a"))["bounds"] == {}
+    over = ["model.params.k.lower=1e-7", "model.params.k.upper=1e-4"]
+    assert _diagnose_kwargs(compose_app([*base, *over], tmp_path / "b"))["bounds"] == {"k": (1e-7, 1e-4)}
+    # data.box=model: the model file's box, every parameter given
+    kw = _diagnose_kwargs(compose_app([*base, "data.box=model"], tmp_path / "c"))
+    assert kw["bounds"] == {"m": (0.1, 10.0), "c": (2.0, 200.0), "k": (668.0, 66800.0)}
+
+
+def test_the_box_label_names_the_users_parameters():
+    import xarray as xr
+
+    from pipeline.tables import box_label
+
+    assert databox.summary({"m": "data", "c": "data", "k": "data"}) == "data"
+    assert databox.summary({"m": "data", "c": "user", "k": "user"}) == "data; user: c, k"
+    assert databox.summary({"m": "user", "k": "model"}) == "user; model: k"
+    ds = xr.Dataset(attrs={"search_box": json.dumps({"m": "data", "k": "user"})})
+    assert box_label(ds) == "data; user: k"
+    assert box_label(xr.Dataset()) == "config"
