@@ -19,7 +19,9 @@ sets none gets one from the record itself:
 
    over the lines where the input has power (at least :data:`POWER_FLOOR` of its peak density)
    below :data:`MAX_BAND` of the Nyquist frequency (above it the sampled response is aliased),
-   weighted by the coherence :math:`\\gamma_j^2` (lines where noise dominates count little). The RMS
+   weighted by the coherence :math:`\\gamma_j^2` (lines where noise dominates count little), after
+   dividing out the input hold's response (:func:`hold_response`). A resonance narrower than the
+   Welch resolution (``fs`` over the segment, :func:`_segment`) reads as more damped. The RMS
    displacement ``x_rms`` is the record's own for a displacement output, else the fitted
    receptance's :math:`\\int |H_x|^2 S_{uu}\\,df`. For a motion-driven record with a force output
    (a damper), the scales are the force, displacement and velocity RMS values and the
@@ -89,8 +91,10 @@ class LinearScales:
 
 
 def _segment(n: int) -> int:
-    """Welch segment: a power of two near N / 8, between 64 and 4096 samples, at most N."""
-    return int(min(n, np.clip(2 ** np.floor(np.log2(max(n // 8, 64))), 64, 4096)))
+    """Welch segment: the power of two at most N / 4 (7 half-overlapping segments at least: a
+    resonance's bandwidth needs the resolution more than the spectra need averaging, since the
+    coherence weights the noisy lines down), between 64 and 8192 samples, at most N."""
+    return int(min(n, np.clip(2 ** np.floor(np.log2(max(n // 4, 64))), 64, 8192)))
 
 
 def _spectra(recs: Sequence[tuple[np.ndarray, np.ndarray]], fs: float):
@@ -273,7 +277,8 @@ def data_box(
         return {
             "Kx": (0.0, FACTOR * f / v, "linear"),
             "Kw": _around(f, "Kw"),
-            "rho": _around(1.0 / x, "rho"),
+            # 1/rho is the pre-sliding travel: from the stroke's RMS down to a thousandth of it
+            "rho": (1.0 / x, FACTOR**3 / x, "log"),
             "k0": _sym(f / x, "k0"),
             "F0": _sym(f, "F0"),
         }

@@ -199,3 +199,57 @@ def test_the_box_label_names_the_users_parameters():
     ds = xr.Dataset(attrs={"search_box": json.dumps({"m": "data", "k": "user"})})
     assert box_label(ds) == "data; user: k"
     assert box_label(xr.Dataset()) == "config"
+
+
+def test_the_valve_box_holds_the_base_excited_truth():
+    """Eq. 18, u'' + P1 u' + P2 u = -P3 y'', base acceleration in, relative acceleration out,
+    simulated by scipy's exact zero-order hold (output u'' = -P3 a - P1 u' - P2 u, a feedthrough)."""
+    p1, p2, p3 = 5.42, 9687.0, 1.22
+    a_mat = np.array([[0.0, 1.0], [-p2, -p1]])
+    b_mat = np.array([[0.0], [-p3]])
+    c_mat = np.array([[-p2, -p1]])
+    d_mat = np.array([[-p3]])
+    dt = 1.0 / 1000.0
+    sys_d = signal.cont2discrete((a_mat, b_mat, c_mat, d_mat), dt, "zoh")
+    rng = np.random.default_rng(4)
+    ins, outs = {}, {}
+    for lab in ("low", "high"):
+        # the resonance (15.7 Hz, damping ratio 0.028) is 0.9 Hz wide, near the Hann main lobe of
+        # 16 s segments: the damping P1 reads about twice too large (4 s records: 4.6 times)
+        acc = rng.standard_normal(16000)
+        _, y, _ = signal.dlsim((*sys_d[:4], dt), acc)
+        ins[lab], outs[lab] = 1e3 * acc, 1e3 * y[:, 0]  # both in mm/s^2: the same coefficients
+    ds = make_dataset(ins, outs, 1000.0, "base_acceleration", "acceleration")
+    box = databox.data_box("valve_linear", databox.dataset_scales(ds))
+    for p, truth in (("P1", p1), ("P2", p2), ("P3", p3)):
+        lo, hi, _ = box[p]
+        assert lo < truth < hi, (p, box[p])
+        assert np.sqrt(lo * hi) == pytest.approx(truth, rel=0.3 if p != "P1" else 2.0), p
+
+
+def test_a_damper_box_holds_its_reference_values():
+    """The Dahl damper (conf/model/dahl.yaml's reference, displacement in mm, force in N): the box
+    from the force, displacement and velocity scales holds every free reference value."""
+    from pipeline.config import _model_file
+
+    spec = _model_file("dahl")["params"]
+    names = list(get_model("dahl").param_names)
+    ref = np.array([spec[p]["reference"] for p in names])
+    rng = np.random.default_rng(2)
+    fs, n = 100.0, 3000
+    t = np.arange(n) / fs
+    ins, outs = {}, {}
+    for lab, amp in (("a", 5.0), ("b", 10.0)):
+        x = amp * np.sin(2 * np.pi * 1.0 * t) + 0.2 * amp * rng.standard_normal(n).cumsum() / np.sqrt(n)
+        ins[lab] = x
+        outs[lab] = get_model("dahl").simulate(
+            ref, x, 1 / fs, substeps=8, input_kind="displacement", output_kind="force"
+        )
+    ds = make_dataset(ins, outs, fs, "displacement", "force")
+    sc = databox.dataset_scales(ds)
+    assert sc.method == "force"
+    box = databox.data_box("dahl", sc)
+    for p, r in zip(names, ref, strict=True):
+        if spec[p]["free"]:
+            lo, hi, _ = box[p]
+            assert lo <= r <= hi, (p, r, box[p])
