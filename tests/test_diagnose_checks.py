@@ -14,6 +14,7 @@ from pipeline.data import make_dataset, save
 from pipeline.diagnose import diagnose
 from pipeline.diagnose.checks import MIN_SAMPLES, check_diagnosable
 from pipeline.diagnose.fitting import fit_local
+from pipeline.diagnose.report import write_report
 from pipeline.models import get_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +89,7 @@ def test_checks_refuse_labels_and_kinds():
     check_diagnosable(ds, "linear", "high")  # a sound dataset passes
 
 
-def test_the_shortest_accepted_experiment_runs_through():
+def test_the_shortest_accepted_experiment_runs_through(tmp_path):
     """An experiment of exactly MIN_SAMPLES is accepted and the diagnosis completes (no crash in the
     spectra or the residual tests); one sample fewer is refused."""
     ds = _dataset(_record(MIN_SAMPLES, 1))
@@ -98,6 +99,11 @@ def test_the_shortest_accepted_experiment_runs_through():
     )  # fmt: skip
     assert out["effect"] in ("none", "unknown") or out["effect"] in out["effects"]
     assert out["settings"]["search_box"]["source"] == {"m": "data", "c": "data", "k": "data"}
+    lo, hi = out["settings"]["search_box"]["bounds"]["k"]
+    assert lo < P_REF[2] < hi
+    text = write_report(out, tmp_path, ds).read_text()
+    assert f"search box of the nominal: m [{out['settings']['search_box']['bounds']['m'][0]:.3g}," in text
+    assert f"k [{lo:.3g}, {hi:.3g}] (data)" in text
     u, y = _record(MIN_SAMPLES - 1, 1)
     with pytest.raises(ValueError, match=rf"'low' has {MIN_SAMPLES - 1} samples"):
         check_diagnosable(_dataset((u, y)), "linear", "high")

@@ -258,6 +258,16 @@ def write_report(
             f"{_fmt(ident['condition_number'], 3)}; weakest direction "
             + ", ".join(f"{k} {v:+.2f}" for k, v in ident["weakest_direction"].items()),
         ]
+    box = diagnosis.get("settings", {}).get("search_box")
+    if box:  # pipeline.databox: from the training experiments, or the user's
+        lines.append(
+            "- search box of the nominal: "
+            + ", ".join(
+                f"{p} [{_fmt(lo, 3)}, {_fmt(hi, 3)}] ({box['source'][p]})"
+                for p, (lo, hi) in box["bounds"].items()
+            )
+            + " (data: derived from the training experiments, pipeline/databox.py; user: set by you)"
+        )
     t = diagnosis.get("timing", {})
     if t:
         lines += ["", f"Timing: {_fmt(t.get('total'), 3)} s in total, {t.get('fits')} DE fits."]
