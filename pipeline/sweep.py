@@ -342,6 +342,9 @@ def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[s
     of the dataset, every study as it will run (its own DE settings, seeds, levels, model), the
     diagnosis settings, and the run keys. The cluster and the store's name are not in it."""
     out: dict[str, Any] = {}
+    if dataset is not None:
+        # first: a data box (pipeline.databox) follows the data, so a changed record is named as such
+        out["data.content_sha256"] = dataset_digest(dataset)
     out.update(_flatten(_plain(app.de), "de"))
     m = app.model
     out["model.name"] = m.name
@@ -350,8 +353,6 @@ def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[s
             for p, v in zip(m.param_names, values, strict=True):
                 out[f"model.params.{p}.{field}"] = v
     out.update(_flatten({k: v for k, v in _plain(app.data).items() if k != "path"}, "data"))
-    if dataset is not None:
-        out["data.content_sha256"] = dataset_digest(dataset)
     out["seed"] = app.seed
     if app.sweep is not None:
         out["sweep.name"] = app.sweep.name
