@@ -40,6 +40,7 @@ from tqdm import tqdm
 from pipeline.cluster import executor
 from pipeline.data import check_identifiable, describe
 from pipeline.data import records as data_records
+from pipeline.databox import resolve as resolve_box
 from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.runner import RunSpec, run_one
@@ -341,6 +342,9 @@ def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[s
     of the dataset, every study as it will run (its own DE settings, seeds, levels, model), the
     diagnosis settings, and the run keys. The cluster and the store's name are not in it."""
     out: dict[str, Any] = {}
+    if dataset is not None:
+        # first: a data box (pipeline.databox) follows the data, so a changed record is named as such
+        out["data.content_sha256"] = dataset_digest(dataset)
     out.update(_flatten(_plain(app.de), "de"))
     m = app.model
     out["model.name"] = m.name
@@ -349,8 +353,6 @@ def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[s
             for p, v in zip(m.param_names, values, strict=True):
                 out[f"model.params.{p}.{field}"] = v
     out.update(_flatten({k: v for k, v in _plain(app.data).items() if k != "path"}, "data"))
-    if dataset is not None:
-        out["data.content_sha256"] = dataset_digest(dataset)
     out["seed"] = app.seed
     if app.sweep is not None:
         out["sweep.name"] = app.sweep.name
@@ -429,6 +431,12 @@ def store_attrs(
             else {}
         ),
         "config": json.dumps(app.resolved, default=str),
+        # where each parameter's box came from (pipeline.databox): data, user or model
+        **(
+            {"search_box": json.dumps(dict(zip(app.model.param_names, app.model.box_source, strict=True)))}
+            if app.model.box_source
+            else {}
+        ),
         "identity": json.dumps(ident),
         **prov,
     }
@@ -749,6 +757,7 @@ def run(
         dataset = load_dataset(app)
         if dataset is not None:
             check_models_fit_data(app, dataset)
+            app = resolve_box(app, dataset)  # the data box where the user set no bounds
         stages = plan(app, dataset)
         keys = [s.key for st in stages for s in st.specs]
         ident = identity(app, dataset, keys)
