@@ -1,6 +1,6 @@
 """Measured (or simulated) input/output records in the project's dataset layout: load, validate, save.
 
-Layout (DESIGN.md, "Dataset layout"), an :class:`xarray.Dataset` with
+Layout (README, "Datasets"), an :class:`xarray.Dataset` with
 
 - dims ``experiment`` and ``time``;
 - data variables ``input (experiment, time)`` and ``output (experiment, time)``, float;

@@ -227,7 +227,7 @@ def mr_damper_keio(root: str | Path | None = None, *, flip_force: bool = True) -
             "source": "MATLAB System Identification Toolbox mrdamper (Wang, Sano, Chen & Huang 2009)",
             "input_units": "cm/s",
             "output_units": "N",
-            "kinds_note": "velocity input and force output extend the DESIGN.md kinds",
+            "kinds_note": "velocity input and force output (motion-driven damper)",
             "force_sign": int(sign),
         },
     )

@@ -58,7 +58,7 @@ def open_results(path: str | Path, *, done_only: bool = True) -> xr.Dataset:
 
     Returns
     -------
-    xarray.Dataset in the DESIGN.md results layout (see :mod:`pipeline.store`).
+    xarray.Dataset in the results layout of the README ("Results layout") (see :mod:`pipeline.store`).
     """
     path = store_path(path)
     # consolidated once a sweep has ended; a store being written is read array by array

@@ -1,4 +1,4 @@
-"""The results layout (DESIGN.md section 2), defined once: the runner fills it, the store writes it,
+"""The results layout (README, "Results layout"), defined once: the runner fills it, the store writes it,
 tables and notebooks read it.
 
 Dims ``run``, ``generation`` (0 is the initial population), ``member``, ``param``, ``time``, and for

@@ -1,4 +1,4 @@
-# A measured dataset in the DESIGN.md layout: `data=file data.path=FILE` (data.path alone also works)
+# A measured dataset in the dataset layout (README, "Datasets"): `data=file data.path=FILE` (data.path alone also works)
 kind: file
 path: ???
 # n_samples, fs, force_rms: those of the file
