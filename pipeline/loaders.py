@@ -160,9 +160,18 @@ def boucwen_benchmark(root: str | Path | None = None) -> xr.Dataset:
         m \\ddot y + c \\dot y + k y + z = u, \\qquad
         \\dot z = \\alpha \\dot y - \\beta (\\gamma |\\dot y| |z|^{\\nu-1} z + \\delta \\dot y |z|^\\nu).
 
-    Experiments ``multisine`` (8192 samples: one period in periodic steady state, so a model
-    started from rest must first run through a preceding period) and ``sinesweep`` (153 000
-    samples, from rest). Input force in N, output displacement in m, fs = 750 Hz.
+    Experiments ``multisine`` (8192 samples: one period in periodic steady state, marked
+    ``periodic``, so a model is simulated over ``data.periods`` periods from rest and scored on
+    the last, the benchmark's steady-state figure) and ``sinesweep`` (153 000 samples, from rest:
+    :math:`u(t) = 40 \\sin(2 \\pi (18 t + t^2 / 12))` N, 18 Hz rising by 1/6 Hz/s, reproduced by the
+    samples to 1e-9 N). Input force in N, output displacement in m, fs = 750 Hz.
+
+    The two records are not equally consistent with the nominal system: simulated exactly
+    (band-limited input, 4 RK4 substeps, or ``scipy.integrate.solve_ivp`` on the continuous
+    sweep), the nominal parameters reproduce the multisine to 3.5e-7 m RMS (0.05 % of its RMS)
+    but the sweep only to 2.6e-6 m (0.4 %), the error growing towards the resonance; the
+    benchmark's own integrator is the likely source. A fit on the sweep absorbs that error into
+    its parameters (see ``conf/sweep/boucwen_benchmark.yaml``).
 
     Parameters
     ----------
@@ -180,8 +189,8 @@ def boucwen_benchmark(root: str | Path | None = None) -> xr.Dataset:
             "source": "Bouc-Wen benchmark (Noël & Schoukens 2016), official test signals",
             "input_units": "N",
             "output_units": "m",
-            "multisine_steady_state": "one period of a periodic steady state",
         },
+        periodic=["multisine"],
     )
 
 

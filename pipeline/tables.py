@@ -631,18 +631,27 @@ def polish_table(ds: xr.Dataset) -> pd.DataFrame:
     Each refined run holds both stages: DE's best (its cost, ``n_evals`` members, its wall time
     ``wall_time - polish_wall_time``) and the final estimate after refinement
     (:func:`pipeline.results.final_estimate`: ``n_evals + polish_n_evals`` members, ``wall_time``).
-    Per group of runs (study, noise kind, NSR, stage and fit, where the store has them): the number
-    of runs, the share whose final estimate is the refined one, and for each stage the median
-    evaluations and wall time, and the median and best fitted MSE (eq. 8 summed over the fitted
-    experiments, percent). Runs that were not refined are left out; empty when none was.
+    Per group of runs (study, noise kind, NSR, stage, the simulated experiment, and the fit of a
+    study of a measured dataset, :func:`fit_labels`, where the store has them): the number of runs,
+    the share whose final estimate is the refined one, and for each stage the median evaluations and
+    wall time, and the median and best fitted MSE (eq. 8 summed over the fitted experiments,
+    percent). Runs that were not refined are left out; empty when none was.
     """
-    cols = [c for c in ("study", "noise_kind", "nsr", "stage", "fitted_on", "experiment") if c in ds.coords]
+    # a store of fits has an `experiment` dimension (the dataset's), not a per-run coordinate
+    cols = [
+        c
+        for c in ("study", "noise_kind", "nsr", "stage", "experiment")
+        if c in ds.coords and ds[c].dims == ("run",)
+    ]
     done = np.isfinite(np.asarray(ds["polish_status"].values, dtype=float)) if "polish_status" in ds else []
     if not np.any(done):
         return pd.DataFrame()
     sub = ds.isel(run=np.flatnonzero(done))
     fin = final_estimate(sub)
     frame = pd.DataFrame({c: sub[c].values for c in cols})
+    if "fit" in sub.coords:
+        frame["fit"] = fit_labels(sub)
+        cols.append("fit")
     frame["polished"] = fin.polished.values
     frame["evals_de"] = sub.n_evals.values.astype(float)
     frame["evals_total"] = frame["evals_de"] + sub.polish_n_evals.values

@@ -74,6 +74,12 @@ def test_boucwen_benchmark():
     assert rms(y_ms) == pytest.approx(6.67e-4, rel=1e-3)  # README: output RMS 6.67e-4 m
     assert rms(u_ms) == pytest.approx(49.9998, abs=1e-4)  # README: measured input RMS 49.9998 N
     assert np.abs(u_sw).max() == pytest.approx(40.0, rel=1e-3)  # README: sweep amplitude 40 N
+    # the sweep is 40 sin(2 pi (18 t + t^2 / 12)) N: 18 Hz rising by 1/6 Hz per second
+    t = np.arange(u_sw.size) / 750.0
+    assert np.abs(u_sw - 40.0 * np.sin(2 * np.pi * (18.0 * t + t**2 / 12.0))).max() < 1e-8
+    # the multisine is one period of a steady state: scored on the last of data.periods periods
+    assert ds["periodic"].sel(experiment="multisine").item() is True
+    assert ds["periodic"].sel(experiment="sinesweep").item() is False
 
 
 def test_mr_damper_keio():

@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
@@ -10,10 +11,13 @@ from pipeline.config import ConfigError, compose_app
 from pipeline.models import boucwen, get_model
 from pipeline.objective import penalty, summed_cost
 from pipeline.polish import STATUS_NOT_FINITE, polish, polish_accepted, residual_function
+from pipeline.report import write_tables
 from pipeline.results import final_estimate, open_results
 from pipeline.runner import run_one
 from pipeline.sweep import plan, run
 from pipeline.tables import polish_table
+
+from .tiny_stores import tiny_store
 
 DT = 0.004
 TRUE = boucwen.REFERENCE
@@ -176,6 +180,36 @@ def test_refined_sweep_store_and_table_recompute(tmp_path):
         assert row.mse_de_best == ds.best_cost.values[at, -1].min()
         assert row.wall_total_s == np.median(ds.wall_time.values[at])
         assert row.mse_final_median <= row.mse_de_median
+
+
+def test_the_report_writes_the_polish_table_of_fits_per_fit(tmp_path_factory):
+    # a store of fits has an `experiment` dimension: the table groups its runs by fit
+    folder = tiny_store("polish_fits", tmp_path_factory)
+    ds = open_results(folder)
+    written = write_tables(ds, folder)
+    assert written["polish"] == folder / "tables" / "polish.md"
+    table = pd.read_csv(folder / "tables" / "polish.csv", index_col="fit")
+    fits = ["all", "without_low", "without_mid", "without_high"]
+    assert list(table.index) == fits
+    assert "de.polish" in written["polish"].read_text()
+    raw = ds.load()
+    de_cost = raw.final_costs.values.min(axis=1)  # DE's best, from the stored population
+    final = np.minimum(de_cost, raw.polish_cost.values)
+    for fit in fits:
+        at = raw.fit.values == fit
+        row = table.loc[fit]
+        assert row.runs == at.sum() == 2
+        assert row.polished_share == np.mean(raw.polish_cost.values[at] < de_cost[at])
+        assert row.evals_de == np.median(raw.n_evals.values[at])
+        assert row.evals_total == np.median(raw.n_evals.values[at] + raw.polish_n_evals.values[at])
+        assert row.wall_total_s == pytest.approx(np.median(raw.wall_time.values[at]), rel=1e-15)
+        wall_de = raw.wall_time.values[at] - raw.polish_wall_time.values[at]
+        assert row.wall_de_s == pytest.approx(np.median(wall_de), rel=1e-15)
+        assert row.mse_de_best == pytest.approx(de_cost[at].min(), rel=1e-15)
+        assert row.mse_final_best == pytest.approx(final[at].min(), rel=1e-15)
+        assert row.mse_de_median == pytest.approx(np.median(de_cost[at]), rel=1e-15)
+        assert row.mse_final_median == pytest.approx(np.median(final[at]), rel=1e-15)
+        assert row.mse_final_best < row.mse_de_best  # 6 generations of DE leave plenty to refine
 
 
 @pytest.mark.parametrize(

@@ -30,6 +30,8 @@ SWEEPS = {
         "de.polish=true",
         *FAST_DE,
     ],
+    # fits of a measured dataset (three levels and leave-one-out), each refined
+    "polish_fits": ["+sweep=identify", "model=linear", "sweep.seeds=2", "de.polish=true", *FAST_DE],
     "ranges": ["+sweep=ranges", "sweep.seeds=4", "data.n_samples=200", *FAST_DE],
     "de_settings": [
         "+sweep=de_settings",
@@ -84,7 +86,7 @@ def tiny_store(kind: str, tmp_path_factory) -> Path:
         return _CACHE[kind]
     out = tmp_path_factory.mktemp(f"store_{kind}")
     overrides = list(SWEEPS[kind])
-    if kind in ("identify", "diagnose"):
+    if kind in ("identify", "polish_fits", "diagnose"):
         overrides.append(f"data.path={linear_levels(out.parent / f'{kind}_data.nc')}")
     app = compose_app(overrides, out)
     if kind == "diagnose":

@@ -23,8 +23,12 @@ defaults:
 
 data:
   path: outputs/data/boucwen_benchmark.zarr
-  input_hold: linear
-  substeps: 2
+  input_hold: bandlimited
+  substeps: 4
+  periods: 3
+
+de:
+  polish: true
 
 model:
   params:
@@ -43,9 +47,9 @@ sweep:
   studies:
     benchmark:
       kind: fits
-      seeds: 4
+      seeds: 3
       # 7 correlated parameters: the best cost still falls after 200 generations
-      de: {generations: 300}
+      de: {generations: 300, polish: true}
       fits:
-        - {name: sweep_start, experiments: [sinesweep_0_20000]}
+        - {name: sinesweep, experiments: [sinesweep]}
       leave_one_out: false
