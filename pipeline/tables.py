@@ -649,8 +649,10 @@ def polish_table(ds: xr.Dataset) -> pd.DataFrame:
     sub = ds.isel(run=np.flatnonzero(done))
     fin = final_estimate(sub)
     frame = pd.DataFrame({c: sub[c].values for c in cols})
-    if "fit" in sub.coords:
-        frame["fit"] = fit_labels(sub)
+    fitted = [study for study, kind in study_kinds(sub).items() if kind in ("fits", "diagnose")]
+    if fitted:
+        measured = np.isin(sub.study.values.astype(str), fitted)
+        frame["fit"] = np.where(measured, fit_labels(sub), "")
         cols.append("fit")
     frame["polished"] = fin.polished.values
     frame["evals_de"] = sub.n_evals.values.astype(float)
@@ -672,8 +674,11 @@ def polish_table(ds: xr.Dataset) -> pd.DataFrame:
         mse_de_best=("mse_de", "min"),
         mse_final_best=("mse_final", "min"),
     )
-    # a column that is the same for every group says nothing here
+    # a column that is the same for every group says nothing here; one group keeps its last level
+    # (the fit of a study of a measured dataset) as its name
     flat = [n for n in table.index.names if n is not None and table.index.get_level_values(n).nunique() == 1]
+    if table.index.nlevels > 1 and len(flat) == table.index.nlevels:
+        flat = flat[:-1]
     if 0 < len(flat) < table.index.nlevels:
         table = table.droplevel(flat)
     return table

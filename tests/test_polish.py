@@ -210,6 +210,10 @@ def test_the_report_writes_the_polish_table_of_fits_per_fit(tmp_path_factory):
         assert row.mse_de_median == pytest.approx(np.median(de_cost[at]), rel=1e-15)
         assert row.mse_final_median == pytest.approx(np.median(final[at]), rel=1e-15)
         assert row.mse_final_best < row.mse_de_best  # 6 generations of DE leave plenty to refine
+    # one group of runs: its constant study, NSR... columns dropped, named by its fit
+    one = polish_table(ds.isel(run=np.flatnonzero(ds.fit.values == "all")))
+    assert list(one.index) == ["all"] and one.index.name == "fit"
+    assert one.loc["all", "evals_total"] == table.loc["all", "evals_total"]
 
 
 @pytest.mark.parametrize(

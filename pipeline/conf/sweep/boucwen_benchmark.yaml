@@ -1,22 +1,39 @@
 # @package _global_
 # The Bouc-Wen benchmark (Noel & Schoukens 2016) with the benchmark's own structure: boucwen_general
 # with k3 fixed at 0 and m, c, k, A, alpha, beta, n free (A = a_b, alpha = b_b gamma, beta = b_b delta,
-# n = nu; nominal [2, 10, 5e4, 0, 5e4, 800, -1100, 1]), fitted on the first 20 000 samples of the
-# sine-sweep test record and tested on the multisine. Write the data first:
+# n = nu; nominal [2, 10, 5e4, 0, 5e4, 800, -1100, 1]), fitted on the whole sine-sweep test record
+# (153 000 samples from rest, 18 to 52 Hz) and tested on the multisine. Write the data first:
 #
-#   python -m pipeline.loaders boucwen_benchmark outputs/data/boucwen_benchmark.zarr --segment sinesweep:0:20000
+#   python -m pipeline.loaders boucwen_benchmark outputs/data/boucwen_benchmark.zarr
 #   python -m pipeline +sweep=boucwen_benchmark
 #
-# The segment starts the record, from rest: 18.6-23 Hz, output RMS 3.4e-4 to 4e-4 m. A segment
-# through the resonance (samples 90 000-120 000, 38-45 Hz) starts while the system moves: a model
-# started from rest there fits a start-up transient, and the fit's minimum (cost 0.049 % against the
-# nominal parameters' 0.060 %) predicts the multisine 4 times worse than this one's.
-# Test: the tables' multisine figures simulate its one period from rest, but the record is one period
-# of a periodic steady state; with the nominal parameters the RMSE is 4.7e-5 m from rest and 7.3e-6 m
-# over the second of two periods. Compute the steady-state figure from the stored best vectors.
-# Input hold: the records sample a continuous input at 750 Hz. A zero-order hold gives 16 % RMS error
-# with the nominal parameters (1.1e-4 m), the linear hold 1.1 % (7.3e-6 m: 2, 3 or 4 substeps alike),
-# about the published black-box best; a band-limited input reaches the README's 2.3e-7 m.
+# The benchmark's training convention (multisines from its MATLAB simulator, 5 x 8192 samples) cannot
+# be followed: no training record is in the shared data. The sweep is the one record a fit that does
+# not see the multisine can use, and the whole of it is fitted (the resonance lies past sample 90 000).
+# Test: the loader marks the multisine periodic (one period of a steady state), so the fits table's
+# rmse_multisine is the steady-state figure: 3 periods simulated from rest, the last scored.
+# Input hold: the records sample continuous inputs at 750 Hz (the sweep is exactly
+# 40 sin(2 pi (18 t + t^2 / 12)) N). With the nominal parameters the multisine's steady-state RMSE is
+# 1.09e-4 m with a zero-order hold, 7.28e-6 m with the linear hold, 3.5e-7 m band-limited at 4
+# substeps (1.04e-6 m at 2): bandlimited, 4 substeps.
+# Refinement: de.polish=true; DE alone leaves the 7 correlated parameters far from the minimum
+# (seed 0 after 300 generations: n 0.84, alpha 1650, cost 1.3e-2 %); least squares from there
+# reaches the same minimum on every seed.
+# Measured (3 seeds, ~17 min a seed on the loaded 2-core machine, most of it DE): every seed ends at
+# cost 4.77e-5 %, rmse_sinesweep 4.6e-7 m, rmse_multisine 4.94e-6 m (the issue's target 1.0e-6 m is
+# NOT reached), parameters m +0.3 %, c +7.5 %, k -3.4 %, A +4.0 %, alpha -6.4 %, beta -5.7 %,
+# n +0.5 % (target 2 %: not reached for c, k, A, alpha, beta).
+# Why: the sweep record is less consistent with the nominal system than the multisine. The nominal
+# parameters reproduce the multisine to 3.5e-7 m (0.05 % of its RMS) but the sweep only to 2.6e-6 m
+# (0.4 %, the error growing towards the resonance); scipy's solve_ivp (DOP853, rtol 1e-11) on the
+# closed-form sweep input gives the same 5.5e-7 m over the first 40 000 samples as this pipeline, so
+# the mismatch is in the record (likely the benchmark's own integrator), not in our simulation. The
+# sweep's minimum (cost 4.8e-5 % against the nominal parameters' 1.5e-3 %) therefore lies away from
+# the nominal parameters. For comparison, the multisine's own minimum (the refinement started by hand
+# near the nominal parameters; that fit sees the test) is within 0.09 % of them (multisine 2.7e-7 m,
+# sweep 2.4e-6 m).
+# Not done: DE on a decimated or shorter part with the refinement on the whole sweep; a fit refines
+# on its own objective, and a fit started from another's population (init) reruns DE on its own.
 # Box: a factor of about 3 either side of the nominal magnitudes (one decade wide), beta < 0.
 defaults:
   - override /model: boucwen_general

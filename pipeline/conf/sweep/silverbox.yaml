@@ -12,24 +12,40 @@
 # conf/model/NAME.yaml with that file's bounds (the paper's: m in [0.1, 10], k in [668, 66800]),
 # which cannot fit the Silverbox (m ~ 5e-6, k ~ 1 in volts), and per-study bounds are not supported,
 # so this sweep has one study on the global model and the linear fit is the override above.
+# Input hold: V1 and V2 are anti-aliased ADC samples of continuous signals, so bandlimited. The
+# multisine's least-squares minimum (refined, 2 substeps, warm-up 50) scores on the arrow without
+# extrapolation 0.336 mV band-limited against 0.75 mV with the linear hold (and 10.4 mV with a
+# zero-order hold, DE alone): a hold's lag and smoothing bias m, c, k by 4 %.
+# Warm-up: data.warmup=50, the benchmark's own convention (50 samples initialise the state): the
+# multisine starts while the circuit moves, and that start-up transient was about 90 % of the fit's
+# cost (0.050 % against 0.0058 %); the arrow starts from a zero section, so its figure barely moves
+# (0.338 mV scored from its first sample).
+# Quadratic term: an equation-error fit of the multisine (band-limited derivatives) finds k2 y^2
+# with k2 = -0.023 (the arrow gives -0.025), lowering the equation error by 0.8 %: a small asymmetry
+# the data show, but no model of conf/model/ has a quadratic spring (the diagnosis's
+# linear+quadratic_stiffness takes no band-limited hold), so the grey box stays cubic.
+# Measured: see the README's benchmarks section (DE + refinement, 4 seeds).
 # Box: m, c, k about a factor 5 either side of (5e-6, 2e-4, 1); it holds an equation-error least-squares
-# fit of the multisine (m 8.3e-6, c 2.5e-4, k 1.27, k3 3.2, biased by differentiating at 610 Hz).
+# fit of the multisine (m 5.4e-6, c 2.25e-4, k 0.99, k3 3.45, band-limited derivatives).
 # k3 > 0 (a hardening spring), one order of magnitude either side of 3: at the multisine's output
-# peak (0.22 V) k3 y^3 is then 1.5 % to 140 % of k y (the fit gives k3 = 3.8, 18 %).
-# The models start from rest at the first sample; the circuit is moving at the multisine's start
-# (a start-up transient in the fit) and nearly at rest at the arrow's.
+# peak (0.22 V) k3 y^3 is then 1.5 % to 140 % of k y (the fit gives k3 = 3.9, 19 %).
 defaults:
   - override /model: boucwen_general
 
 data:
   path: outputs/data/silverbox.zarr
-  # V1 is the measured input, sampled by the ADC like V2, not the DAC's held samples: linear
-  # interpolation fits it far better than a zero-order hold (cubic, arrow without extrapolation:
-  # 0.75 mV against 10.4 mV; linear model 6.6 mV against 12.1 mV). Resonance near 69 Hz at
-  # 610 Hz: 1 substep leaves RK4 error that the parameters absorb (that fit scores 1.9 mV when
-  # re-simulated at 4 substeps); 2 substeps agree with 4 and 8 to 0.01 mV
-  input_hold: linear
+  # V1 is the measured input, sampled by the ADC like V2 after anti-aliasing, not the DAC's held
+  # samples: a record of a continuous band-limited input (see the header for the three holds)
+  input_hold: bandlimited
+  # resonance near 69 Hz at 610 Hz: 2 substeps agree with 4 to 0.001 mV on the arrow
   substeps: 2
+  # the benchmark's convention: the first 50 samples of a record initialise the state and are not
+  # scored; the multisine starts while the circuit moves (its start-up transient was 90 % of the
+  # fit's cost without it)
+  warmup: 50
+
+de:
+  polish: true
 
 model:
   params:
@@ -49,6 +65,7 @@ sweep:
     silverbox:
       kind: fits
       seeds: 4
+      de: {polish: true}
       fits:
         - {name: multisine, experiments: [multisine]}
       leave_one_out: false
