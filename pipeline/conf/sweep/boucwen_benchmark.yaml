@@ -19,10 +19,11 @@
 # Refinement: de.polish=true; DE alone leaves the 7 correlated parameters far from the minimum
 # (seed 0 after 300 generations: n 0.84, alpha 1650, cost 1.3e-2 %); least squares from there
 # reaches the same minimum on every seed.
-# Measured (3 seeds, ~17 min a seed on the loaded 2-core machine, most of it DE): every seed ends at
-# cost 4.77e-5 %, rmse_sinesweep 4.6e-7 m, rmse_multisine 4.94e-6 m (the issue's target 1.0e-6 m is
-# NOT reached), parameters m +0.3 %, c +7.5 %, k -3.4 %, A +4.0 %, alpha -6.4 %, beta -5.7 %,
-# n +0.5 % (target 2 %: not reached for c, k, A, alpha, beta).
+# Measured (3 seeds, about 15 min a seed on the loaded 2-core machine, 95 % of it DE): every seed
+# ends at cost 4.77e-5 %, rmse_sinesweep 4.6e-7 m, rmse_multisine 4.94e-6 m (the issue's target
+# 1.0e-6 m is NOT reached; the best published black-box figure is 7.16e-6 m), parameters m +0.3 %,
+# c +7.5 %, k -3.4 %, A +4.0 %, alpha -6.4 %, beta -5.7 %, n +0.5 % (target 2 %: not reached for
+# c, k, A, alpha, beta). DE alone ended 55 to 270 times above that cost (tables/polish.md).
 # Why: the sweep record is less consistent with the nominal system than the multisine. The nominal
 # parameters reproduce the multisine to 3.5e-7 m (0.05 % of its RMS) but the sweep only to 2.6e-6 m
 # (0.4 %, the error growing towards the resonance); scipy's solve_ivp (DOP853, rtol 1e-11) on the

@@ -24,7 +24,11 @@
 # with k2 = -0.023 (the arrow gives -0.025), lowering the equation error by 0.8 %: a small asymmetry
 # the data show, but no model of conf/model/ has a quadratic spring (the diagnosis's
 # linear+quadratic_stiffness takes no band-limited hold), so the grey box stays cubic.
-# Measured: see the README's benchmarks section (DE + refinement, 4 seeds).
+# Measured (4 seeds, about 1 min each on the loaded 2-core machine): every seed ends at cost
+# 5.84e-3 %, m 5.374e-6, c 2.251e-4, k 0.9905, k3 3.916; RMSE on the arrow without extrapolation
+# 0.336 mV (the literature's best grey- and black-box figures are about 0.26-0.3 mV), the whole arrow
+# 0.422 mV, the test multisines 0.357 mV. DE alone had already found that minimum: the refinement
+# lowered no seed's cost (tables/polish.md). The linear model (override above, 2 seeds): 6.58 mV.
 # Box: m, c, k about a factor 5 either side of (5e-6, 2e-4, 1); it holds an equation-error least-squares
 # fit of the multisine (m 5.4e-6, c 2.25e-4, k 0.99, k3 3.45, band-limited derivatives).
 # k3 > 0 (a hardening spring), one order of magnitude either side of 3: at the multisine's output
