@@ -13,9 +13,9 @@
 # which cannot fit the Silverbox (m ~ 5e-6, k ~ 1 in volts), and per-study bounds are not supported,
 # so this sweep has one study on the global model and the linear fit is the override above.
 # Input hold: V1 and V2 are anti-aliased ADC samples of continuous signals, so bandlimited. The
-# multisine's least-squares minimum (refined, 2 substeps, warm-up 50) scores on the arrow without
-# extrapolation 0.336 mV band-limited against 0.75 mV with the linear hold (and 10.4 mV with a
-# zero-order hold, DE alone): a hold's lag and smoothing bias m, c, k by 4 %.
+# multisine's least-squares minimum (refined, 2 substeps, no warm-up) scores on the arrow without
+# extrapolation 0.338 mV band-limited against 0.749 mV with the linear hold (and 10.4 mV with a
+# zero-order hold, DE alone): the linear hold's lag and smoothing bias m, c, k by 4 %.
 # Warm-up: data.warmup=50, the benchmark's own convention (50 samples initialise the state): the
 # multisine starts while the circuit moves, and that start-up transient was about 90 % of the fit's
 # cost (0.050 % against 0.0058 %); the arrow starts from a zero section, so its figure barely moves
