@@ -605,6 +605,8 @@ def cut_segment(
             continue
         values = var.values
         extra = values[parent] + start if c == "start_index" else values[parent]
+        if c == "periodic":  # a part of one period is no period of a steady state
+            extra = bool(values[parent]) and start == 0 and stop == n
         coords[c] = ("experiment", np.append(values, extra))
     if "start_index" not in coords:
         zeros = np.zeros(ds.sizes["experiment"], dtype=np.int64)

@@ -274,8 +274,9 @@ def run_one(spec: RunSpec) -> xr.Dataset:
             "costs": (("run", "generation", "member"), one(h.costs)),
             "final_population": (("run", "member", "param"), one(full(res.population))),
             "final_costs": (("run", "member"), one(res.costs)),
-            "lower": (("run", "param"), one(lower)),
-            "upper": (("run", "param"), one(upper)),
+            # a fixed parameter's box is its value: nothing was searched, so no table flags it on an edge
+            "lower": (("run", "param"), one(np.where(free, lower, full_true))),
+            "upper": (("run", "param"), one(np.where(free, upper, full_true))),
             "true_params": (("run", "param"), one(stored_truth)),
             "log_search": (("run", "param"), one((scale == "log").astype(float))),
             **{k: (POLISH_VARIABLES[k], one(v)) for k, v in refined.items()},

@@ -146,7 +146,7 @@ def on_edge(summary: xr.Dataset, run: int, names: Sequence[str]) -> str:
     tol = EDGE_TOL * (hi - lo)
     flags = []
     for p, e, low, high, t in zip(names, est, lo, hi, tol, strict=True):
-        if not np.isfinite(e):
+        if not np.isfinite(e) or high == low:  # not searched: a fixed parameter
             continue
         if e - low <= t:
             flags.append(f"{p} ({'lower' if e >= low else 'below lower'})")

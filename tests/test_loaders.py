@@ -149,6 +149,11 @@ def test_cut_segment():
             loaders.cut_segment(ds, *args)
     with pytest.raises(ValueError, match="exists already"):
         loaders.cut_segment(out, "a", 5, 30)
+    # a segment of one period of a steady state is no period: only the whole record stays periodic
+    per = data.make_dataset({"a": u}, {"a": y}, 10.0, "force", "displacement", periodic=["a"])
+    part, whole = loaders.cut_segment(per, "a", 0, 25), loaders.cut_segment(per, "a", 0, 50, name="all")
+    assert list(part["periodic"].values) == [True, False]
+    assert list(whole["periodic"].values) == [True, True]
 
 
 def test_command_line_segment(tmp_path, capsys):

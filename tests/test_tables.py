@@ -333,3 +333,22 @@ def test_tables_take_the_refined_estimate_and_compare_it_with_de_alone(tmp_path_
         est = ds.polish_params.values[i] if refined else ds.best_params.values[i, -1]
         np.testing.assert_array_equal(row[names].to_numpy(float), est)
         assert row.mse_noisy == final.min()
+
+
+def test_on_edge_flags_searched_parameters_only():
+    """A fixed parameter is stored with its value as its box (runner): never flagged; a searched one
+    on or beyond its box is."""
+    from pipeline.tables import on_edge
+
+    names = ["k", "A", "beta"]
+    s = xr.Dataset(
+        {
+            "estimate": (("run", "param"), [[1.0, 0.0, -0.2]]),
+            "lower": (("run", "param"), [[1.0, 0.0, -3.0]]),
+            "upper": (("run", "param"), [[3.0, 0.0, -0.15]]),
+        },
+        coords={"param": names},
+    )
+    assert on_edge(s, 0, names) == "k (lower)"
+    s["estimate"][0, 2] = -0.1
+    assert on_edge(s, 0, names) == "k (lower), beta (above upper)"

@@ -66,7 +66,7 @@ hydra:
         sweep.seeds=K  de.generations=G  de.pop_size=S  de.F=0.5  de.CR=0.9  de=paper|default|best|jde
         cluster=local|address|slurm|pbs|sync  cluster.n_workers=W  cluster.address=tcp://HOST:PORT
         model=NAME  model.params.NAME.lower=..  .upper=..  .free=false
-        data.path=FILE  data.n_samples=N  data.input_hold=zoh|linear  seed=S
+        data.path=FILE  data.n_samples=N  data.input_hold=zoh|linear|bandlimited  seed=S
         data.box=auto|model  a measured record's search box: from the record unless bounds are set
         hydra.run.dir=DIR   the output folder; rerunning into it resumes the sweep
 
