@@ -430,6 +430,24 @@ def store_attrs(
             if dataset is not None
             else {}
         ),
+        **(
+            {
+                # what the fits tables' notes say of their scores: steady-state and warm-up figures
+                "periodic_experiments": json.dumps(
+                    [
+                        str(e)
+                        for e, p in zip(dataset.experiment.values, dataset["periodic"].values, strict=True)
+                        if p
+                    ]
+                ),
+                "periods": app.data.periods,
+                "warmup": app.data.warmup,
+            }
+            if dataset is not None and "periodic" in dataset.coords
+            else {"warmup": app.data.warmup}
+            if dataset is not None
+            else {}
+        ),
         "config": json.dumps(app.resolved, default=str),
         # where each parameter's box came from (pipeline.databox): data, user or model
         **(

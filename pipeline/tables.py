@@ -448,6 +448,25 @@ def box_label(ds: xr.Dataset) -> str:
     return summary(json.loads(raw)) if raw else "config"
 
 
+def _scoring_note(ds: xr.Dataset) -> str:
+    """What the store's per-experiment scores are, from its attributes: the experiments scored on
+    the steady state (one period of a periodic record, simulated over several from rest) and the
+    warm-up left out of every score."""
+    import json
+
+    note = ""
+    periodic = json.loads(ds.attrs.get("periodic_experiments", "[]"))
+    if periodic:
+        note += (
+            f" {', '.join(periodic)}: one period of a periodic steady state, simulated over"
+            f" {ds.attrs.get('periods', '?')} periods from rest; their mse, fit% and rmse are"
+            " steady-state figures (the last period)."
+        )
+    if int(ds.attrs.get("warmup", 0) or 0):
+        note += f" The first {int(ds.attrs['warmup'])} samples of every record are a warm-up, not scored."
+    return note
+
+
 def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = None) -> pd.DataFrame:
     """Per fit of a ``fits`` study, the lowest-cost run over its seeds: its parameters, those on the
     search box, its eq. 8 MSE and fit 100 (1 - NRMSE) on every experiment (own and cross), the RMS
@@ -511,7 +530,8 @@ def fits_table(ds: xr.Dataset, study: str, variances: dict[str, float] | None = 
         " conf/model/NAME.yaml), on_edge (parameters within"
         f" {EDGE_TOL:.1%} of the box width of a search bound), best_cost (the fitted cost: eq. 8 MSE"
         " summed over the fitted experiments, + penalty); per experiment E: mse_E (eq. 8, %), fit%_E"
-        " = 100 (1 - NRMSE), rmse_E in output units; std_*: spread (ddof=1) across seeds.",
+        " = 100 (1 - NRMSE), rmse_E in output units; std_*: spread (ddof=1) across seeds."
+        + _scoring_note(ds),
     )
     table.attrs["compact"] = [
         c

@@ -352,3 +352,15 @@ def test_on_edge_flags_searched_parameters_only():
     assert on_edge(s, 0, names) == "k (lower)"
     s["estimate"][0, 2] = -0.1
     assert on_edge(s, 0, names) == "k (lower), beta (above upper)"
+
+
+def test_the_fits_note_says_which_scores_are_steady_state_and_the_warm_up(tmp_path_factory):
+    from pipeline.tables import fits_table
+
+    ds = open_results(tiny_store("identify", tmp_path_factory))
+    study = str(ds.study.values[0])
+    assert "steady" not in fits_table(ds, study).attrs["note"]
+    ds.attrs.update(periodic_experiments='["high"]', periods=3, warmup=50)
+    note = fits_table(ds, study).attrs["note"]
+    assert "high: one period of a periodic steady state, simulated over 3 periods" in note
+    assert "The first 50 samples of every record are a warm-up" in note
