@@ -53,7 +53,8 @@ CLI_REFUSALS = [
     (
         ["sweep=nosuch"],
         "error: sweep=nosuch: no such config; known: blind, boucwen_benchmark, de_settings, diagnose, "
-        "equation_noise, experimental, identify, noise, paper, ranges, silverbox",
+        "duffing_beam, equation_noise, experimental, identify, mr_damper_dyke, mr_damper_dyke_constant, "
+        "mr_damper_keio, mr_damper_labcontrol, noise, paper, ranges, rc_column, silverbox",
     ),
     (["sweep.seeds=3"], "error: sweep.seeds: no sweep is chosen; add sweep=NAME"),
     (
