@@ -7,7 +7,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from pipeline.data import make_dataset
-from pipeline.diagnose import blind, diagnose, fit_local, gap, where, which
+from pipeline.diagnose import blind, diagnose, fit_local, gap, priors, where, which
 from pipeline.diagnose.fitting import FitJob, job_seed, run_fit
 from pipeline.diagnose.report import write_report
 from pipeline.models import effects, get_model
@@ -137,7 +137,7 @@ def _scales(records, theta):
     x = [effects.states("linear", theta, u, DT)["x"] for _, u, _ in records]
     v = [effects.states("linear", theta, u, DT)["v"] for _, u, _ in records]
     s = [effects.states("linear", theta, u, DT)["s"][-1] for _, u, _ in records]
-    return effects.Scales(
+    return priors.Scales(
         x_rms=max(np.std(a) for a in x),
         v_rms=max(np.std(a) for a in v),
         v_rms_min=min(np.std(a) for a in v),
@@ -253,7 +253,9 @@ def test_diagnose_names_a_hidden_cubic_stiffness(tmp_path):
     assert dg["ranking"][0]["effect"] == "cubic_stiffness"
     assert dg["gap"]["shrink"] > 0.5
     assert dg["gap"]["after"] < dg["gap"]["before"]
-    assert set(dg["where"]["mse_matrix"]) == {"low", "mid", "high", "joint"}
+    # rows: trained on (the held-out experiment is never fitted); columns: tested on, held-out included
+    assert set(dg["where"]["mse_matrix"]) == {"low", "mid", "joint"}
+    assert set(dg["where"]["mse_matrix"]["low"]) == {"low", "mid", "high"}
     assert dg["where"]["mse"]["high"] > dg["where"]["mse"]["low"]  # the gap grows with level
     report = write_report(dg, tmp_path, ds)
     text = report.read_text()

@@ -52,11 +52,14 @@ def test_diagnose_stores_every_fit_writes_the_contract_and_resumes(cubic_data, t
     # every stored fit's MSE on each experiment recomputes from its stored parameters and the data
     from pipeline.models import get_model
 
+    from pipeline.results import final_estimate
+
+    final = final_estimate(ds.isel(run=slice(0, 3)).load())  # the diagnosis polishes every fit
+    assert bool(final.polished.any())
     for key in ds.run.values[:3]:
         r = ds.sel(run=key).load()
         model = get_model(str(r.model.values))
-        best = r.best_params.sel(param=list(model.param_names)).values
-        best = best[np.isfinite(best).all(axis=-1)][-1]
+        best = final.final_params.sel(run=key, param=list(model.param_names)).values
         for e in ds.experiment.values:
             u, y = ds.data_input.sel(experiment=e).values, ds.data_output.sel(experiment=e).values
             np.testing.assert_allclose(

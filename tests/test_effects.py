@@ -9,6 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
+from pipeline.diagnose import priors
 from pipeline.models import effects, get_model
 
 DT = 0.004
@@ -200,21 +201,19 @@ def test_divergence_gives_inf(scales):
 
 
 def test_bounds_contain_off_and_scale_with_data():
-    sc = effects.Scales(x_rms=1e-3, v_rms=0.1, v_rms_min=0.05, travel=2.0, k_ref=6680.0, m_ref=1.0, dt=DT)
+    sc = priors.Scales(x_rms=1e-3, v_rms=0.1, v_rms_min=0.05, travel=2.0, k_ref=6680.0, m_ref=1.0, dt=DT)
     for effect in effects.EFFECTS:
         spec = effects.EFFECT_SPECS[effect]
-        b = effects.effect_bounds(effect, sc)
+        b = priors.effect_bounds(effect, sc)
         assert set(b) == set(spec.params)
         lo, hi = b[spec.switch]
         assert lo < 0.0 < hi
-        for point in effects.score_grid(effect, sc):
+        for point in priors.score_grid(effect, sc):
             for name, value in point.items():
                 assert b[name][0] <= value <= b[name][1]
-    doubled = effects.Scales(
-        x_rms=2e-3, v_rms=0.1, v_rms_min=0.05, travel=2.0, k_ref=6680.0, m_ref=1.0, dt=DT
-    )
-    assert effects.effect_bounds("cubic_stiffness", doubled)["k3"][1] == pytest.approx(
-        effects.effect_bounds("cubic_stiffness", sc)["k3"][1] / 4
+    doubled = priors.Scales(x_rms=2e-3, v_rms=0.1, v_rms_min=0.05, travel=2.0, k_ref=6680.0, m_ref=1.0, dt=DT)
+    assert priors.effect_bounds("cubic_stiffness", doubled)["k3"][1] == pytest.approx(
+        priors.effect_bounds("cubic_stiffness", sc)["k3"][1] / 4
     )
 
 

@@ -1,65 +1,82 @@
 """``diagnose``: where a nominal model misses measured data, which unmodelled effect causes it, and
 how far the gap on a held-out experiment shrinks once the effect is added.
 
-Steps (every DE fit goes through the caller's :data:`~pipeline.diagnose.fitting.FitFn`, in batches
-of independent jobs: the baseline; the refits with the control and the where fits; a rescue batch
-when needed; one batch per further round):
+Protocol
+--------
+Every choice is made on the training experiments (all but ``heldout``); the held-out experiment's
+output is read once, at the end, to report the gap before and after (its *input* is used before
+that, which is known in advance: to set the motion scales of the effect boxes and to check that
+every candidate integrates stably on it). Changing the held-out output therefore changes no fit
+and no choice, only the reported figures (``tests/test_diagnose_protocol.py``).
 
-1. **Baseline** (batch 1): the nominal model fitted by DE on every experiment but the held-out one
-   (summed eq. 8 cost), ``seeds`` independent seeds. Then the preconditions: the noise floor of each
-   experiment (:func:`pipeline.diagnose.gap.noise_floor`), the integrator step check and the
-   identifiability of the nominal parameters (:mod:`pipeline.diagnose.gap`).
-2. **Which**, cheaply: a score test of every applicable effect at the baseline
-   (:func:`pipeline.diagnose.which.score_tests`), ranked by the share of the residual it explains
-   beyond re-tuning the nominal.
-3. Batch 2: the ``top_k`` candidates refitted by DE (nominal + effect, warm-started from each seed's
-   baseline population, :func:`pipeline.diagnose.which.refit_init`); a control that continues the
-   nominal for the same generations (so an effect is never credited with what more DE would have
-   found); and the **where** fits: the nominal on each experiment alone (warm-started, fewer
-   generations) for the train/test MSE matrix.
-4. **Acceptance** on the held-out experiment only: the candidate with the lowest held-out MSE
-   (each candidate's seed chosen by its training cost) is accepted when its improvement beats the
-   seed-to-seed spread and a share of the gap (:func:`pipeline.diagnose.which.accept`). The held-out
-   experiment thus chooses among the refits as well as judging them: a mild optimism, bounded by
-   the few candidates. When none of the ``top_k`` is accepted and the gap is above ``gap_factor``
-   times the floor, the remaining candidates are refitted too (one more batch) before giving up.
-   No acceptance: ``"none"`` when the held-out MSE is within ``gap_factor`` of the noise floor,
-   else ``"unknown"`` (a gap no candidate explains).
-5. With one effect accepted and a gap still above ``gap_factor`` times the floor, steps 2-4 are
-   repeated from the accepted model for a second effect (batch 3), up to ``max_effects``, unless
-   the rest is within twice the accepted model's integrator step change (1 against 2 substeps)
-   or the accepted model already fits the training experiments to ``gap_factor`` times their
-   floors (then a second term could only be tuned to the held-out extrapolation).
-6. **How much**: ``gap = {before, after, floor, shrink}`` on the held-out experiment, with
-   ``shrink = (before - after) / (before - floor)``.
+Every DE fit goes through the caller's :data:`~pipeline.diagnose.fitting.FitFn`, in batches of
+independent jobs.
 
-DE settings per stage (defaults; F 0.5, CR 0.9, rand1bin, population 30 throughout). The baseline
-starts from the whole box and needs to converge, since its seed spread is the acceptance yardstick:
-150 generations bring the four seeds of the linear nominal to within about 1e-7 % of each other on the
-blind sets. The refits start at the baseline's population moved along the score test's one-step
-estimate and need about half (80); the nominal control gets the same 80 so that the comparison is
-fair. The where fits only rank experiments against each other: 40 warm-started generations.
-Measured on the project's 2-core machine (shared, one core per diagnosis): a linear diagnosis of
-three experiments of 1500 samples takes 5-8 s, of 4000 samples about 18 s; a blind batch of 40
-such 1500-sample sets 290 s. Models with ``bw_exponent`` run on the scalar kernel (a ``pow``
-per step) and make Bouc-Wen diagnoses that refit it 3-7 times slower (20-45 s at 1500 samples).
+1. **Baseline**: the nominal model fitted by DE on the training experiments (summed eq. 8 cost),
+   ``seeds`` independent seeds, each refined by least squares (:mod:`pipeline.polish`), run until
+   the seeds agree (:func:`_converge`). Preconditions: the noise floor of each training experiment
+   (:func:`pipeline.diagnose.gap.noise_floor`), the integrator step, identifiability.
+2. **Rounds**, one per effect, at most ``max_effects`` (:func:`_round`), each from the current model
+   ``M`` (the nominal, then the nominal with the effects accepted so far):
+
+   a. score tests of every remaining effect at ``M``'s fit (:func:`pipeline.diagnose.which.score_tests`);
+   b. the ``top_k`` candidates ``M + e`` refitted (warm-started from ``M``'s seeds) and a *control*,
+      ``M`` itself continued with the same budget, so that no effect is credited with what more
+      DE would have found;
+   c. the **criterion**, on training data only: with two or more training experiments,
+      leave-one-training-experiment-out cross-validation, :math:`CV = \\sum_v \\mathrm{MSE}_v`,
+      the eq. 8 MSE on training experiment ``v`` of the model refitted (warm, polished) on the
+      other training experiments; with one training experiment, Akaike's final prediction error
+      :math:`FPE = C\\,(N_{eff} + k) / (N_{eff} - k)` of the training cost ``C`` with ``k`` free
+      parameters and :math:`N_{eff}` the sample count deflated by the residual's lag-one
+      autocorrelation. The floor of the criterion is the sum of the validation experiments' noise
+      floors (of the training experiment's floor for FPE);
+   d. the candidate with the lowest criterion is **accepted** when the control's criterion is
+      significantly above its floor (``gap_factor``), the gain beats ``3`` robust seed spreads
+      (:func:`robust_spread` over the converged seeds only), a share ``min_gain`` of the control's
+      gap above the floor and a tenth of the floor, and an **ablation** (``M`` refitted from the
+      very same start, the effect's own parameters held off, same budget) does not reach the same
+      gain. When none of the ``top_k`` is accepted on a significant gap, the rest are refitted too.
+3. **Verdict**: the first accepted effect; ``none`` when the training gap is not significant;
+   ``unknown`` when it is and no candidate closes at least ``min_gain`` of it (with its ablation
+   refuted). The strength is the share of the criterion's gap closed, with its spread over the
+   converged seeds.
+4. **Held-out report**: ``gap = {before, after, floor, shrink}`` on the held-out experiment, with
+   ``shrink = (before - after) / (before - floor)``, before from the round-1 control, after from
+   the final model (per converged seed too).
+
+Converged fits (:func:`_converge`): a group of seeds agrees when every seed's training cost is
+within ``agree_rtol`` (relative) of the best; seeds that do not are continued from their own final
+population for as many generations again and polished, at most ``max_extensions`` times, and
+stop early once an extension gains less than ``agree_rtol`` (a stall: another basin).
+``diagnosis.json`` records for every fit group whether it converged.
+
+Stable integration (:func:`_check_step`): every fitted model (baseline, controls, candidates,
+ablations) is simulated on every experiment's input, the held-out one included, at its substeps
+and at twice as many; when it diverges or the two differ by more than ``step_tol`` of the smallest
+training noise floor, the group is refitted at twice the substeps (at most ``max_substeps``). A
+group still diverging at that cap is reported as ``diverged``.
 """
 
 from __future__ import annotations
 
-import functools
+import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import xarray as xr
 
 from pipeline.data import experiment_arrays
 from pipeline.diagnose import gap as gapmod
+from pipeline.diagnose import priors
 from pipeline.diagnose import where as wheremod
 from pipeline.diagnose import which as whichmod
 from pipeline.diagnose.fitting import FitFn, FitJob, FitResult, job_seed
 from pipeline.models import effects, get_model
+
+log = logging.getLogger("pipeline.diagnose")
 
 #: default search boxes of the nominal families: DESIGN.md's, one order of magnitude either side
 #: of the paper's reference values (conf/model/*.yaml)
@@ -73,6 +90,27 @@ NOMINAL_BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
         "A": (668.0, 66800.0),
     },
     "valve_linear": {"P1": (0.5, 60.0), "P2": (2000.0, 20000.0), "P3": (0.1, 5.0)},
+}
+
+#: what each verdict means and what to try next (report.md and diagnosis.json)
+VERDICT_HELP = {
+    "effect": (
+        "the named effect, refitted on the training experiments, closes most of their cross-validated "
+        "gap beyond re-tuning the nominal (its ablation does not reach the same gain); the held-out "
+        "figures say how well it extrapolates. Next: check the fitted effect parameters are physical, "
+        "and test on another record."
+    ),
+    "none": (
+        "the nominal model fits the training experiments to their noise floor: there is no gap to "
+        "explain. Next: if the held-out gap is still large, the held-out record differs (level, "
+        "sensor, drift) and more varied training data would show how."
+    ),
+    "unknown": (
+        "a significant gap on the training experiments that no effect of the library closes by at "
+        "least the required share (or whose gain re-tuning alone reaches). Next: look at the where "
+        "maps (frequency, amplitude, state) for the mechanism, widen the nominal box if parameters "
+        "sit on its edges, try more seeds or generations if fits did not converge."
+    ),
 }
 
 
@@ -94,48 +132,128 @@ def _jsonable(obj):
     return obj
 
 
-def _scales(nominal: str, params: np.ndarray, records, dt: float, substeps: int, hold: str) -> effects.Scales:
-    """Motion scales of the fitted nominal on every experiment's input (no output is used)."""
-    x_rms, v_rms, travel = [], [], []
-    for _, u, _y in records:
-        st = effects.states(nominal, params, u, dt, substeps=substeps, hold=hold)
-        x_rms.append(float(np.sqrt(np.mean(st["x"] ** 2))))
-        v_rms.append(float(np.sqrt(np.mean(st["v"] ** 2))))
-        travel.append(float(st["s"][-1]))
-    k_ref, m_ref = effects.nominal_stiffness(nominal, params)
-    return effects.Scales(
-        x_rms=max(x_rms),
-        v_rms=max(v_rms),
-        v_rms_min=min(v_rms),
-        travel=max(travel),
-        k_ref=k_ref,
-        m_ref=m_ref,
-        dt=dt,
-    )
+def robust_spread(values: Sequence[float]) -> float:
+    """Robust seed-to-seed spread: :math:`1.4826\\, \\mathrm{median}|v - \\mathrm{median}(v)|`.
+
+    The normal-consistent MAD: one seed stuck in another basin does not inflate it. 0 for fewer than
+    two finite values.
+    """
+    v = np.asarray([x for x in values if np.isfinite(x)], float)
+    if v.size < 2:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(v - np.median(v))))
+
+
+@dataclass(frozen=True)
+class _Spec:
+    """A model to fit: its name, parameter order, box and free mask, and the full fixed vector."""
+
+    name: str
+    names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    free: np.ndarray
+    fixed: np.ndarray
+
+    @property
+    def n_free(self) -> int:
+        return int(np.sum(self.free))
+
+
+@dataclass
+class _Group:
+    """One model fitted by every seed on the training experiments, and its criterion."""
+
+    label: str
+    spec: _Spec
+    seeds: list[FitResult]
+    substeps: int
+    converged: bool = False
+    agreeing: list[int] = field(default_factory=list)
+    extensions: int = 0
+    diverged: bool = False
+    step: dict = field(default_factory=dict)
+    folds: dict[str, list[FitResult]] = field(default_factory=dict)
+    crit: list[float] = field(default_factory=list)
+
+    @property
+    def best_index(self) -> int:
+        return int(np.argmin([r.best_cost for r in self.seeds]))
+
+    @property
+    def best(self) -> FitResult:
+        return self.seeds[self.best_index]
+
+    @property
+    def value(self) -> float:
+        """The criterion of the seed with the lowest training cost (never a held-out figure)."""
+        return float(self.crit[self.best_index]) if self.crit else float("inf")
+
+    @property
+    def status(self) -> str:
+        """``diverged`` when the fit (at the largest substeps) or its criterion's refits diverge."""
+        if self.diverged or (self.crit and not np.isfinite(self.value)):
+            return "diverged"
+        return "fitted"
+
+    @property
+    def spread(self) -> float:
+        return robust_spread([self.crit[k] for k in self.agreeing]) if self.crit else 0.0
+
+    def record(self, heldout: str | None = None) -> dict:
+        """The group's entry of ``diagnosis.json`` (held-out figures only when ``heldout`` is given)."""
+        out = {
+            "model": self.spec.name,
+            "converged": self.converged,
+            "agreeing_seeds": list(self.agreeing),
+            "extensions": self.extensions,
+            "substeps": self.substeps,
+            "status": self.status,
+            "train_cost": [r.best_cost for r in self.seeds],
+            "criterion": list(self.crit),
+            "criterion_best_seed": self.value,
+            "criterion_spread": self.spread,
+            "params": dict(zip(self.best.param_names, self.best.best, strict=True)),
+            "step_check": self.step,
+        }
+        if heldout is not None:
+            out["heldout_mse"] = [r.mse.get(heldout) for r in self.seeds]
+        return out
 
 
 class _Diagnosis:
     """State shared by the steps of one diagnosis (kept private: :func:`diagnose` is the API)."""
 
-    def __init__(self, dataset, nominal, heldout, fit, settings) -> None:
+    def __init__(self, dataset, nominal, heldout, fit, settings, progress) -> None:
         self.ds = dataset
         self.nominal = nominal
         self.heldout = heldout
         self.fit = fit
         self.cfg = settings
+        self.say = progress
         self.records = experiment_arrays(dataset)
         self.labels = [lab for lab, _, _ in self.records]
         self.train = [lab for lab in self.labels if lab != heldout]
         self.train_records = [rec for rec in self.records if rec[0] != heldout]
+        self.inputs = {lab: u for lab, u, _ in self.records}
         self.fs = float(dataset.attrs["fs"])
         self.dt = 1.0 / self.fs
         self.n_fits = 0
         self.fit_time = 0.0
+        # criterion folds: (validation experiment, experiments fitted); none with one training record
+        self.folds = (
+            [(v, tuple(e for e in self.train if e != v)) for v in self.train] if len(self.train) > 1 else []
+        )
+        # integration tolerance from the training outputs alone (their high-frequency noise level)
+        out_floor = [gapmod.noise_floor(y, None, self.fs)["floor"] for _, _, y in self.train_records]
+        self.step_tol = settings["step_tol"] * min(out_floor)
 
     def key(self, *parts: str) -> str:
         return "/".join([p for p in (self.cfg["key_prefix"], *parts) if p])
 
     def run(self, jobs: Sequence[FitJob]) -> list[FitResult]:
+        if not jobs:
+            return []
         results = self.fit(list(jobs))
         if len(results) != len(jobs):
             raise RuntimeError(f"the fit function returned {len(results)} results for {len(jobs)} jobs")
@@ -146,16 +264,16 @@ class _Diagnosis:
         self.fit_time += sum(r.wall_time for r in results)
         return results
 
-    def job(self, key, model, names, lower, upper, free, fixed, experiments, generations, init=None):
+    def job(self, key, spec: _Spec, experiments, generations, init, substeps) -> FitJob:
         c = self.cfg
         return FitJob(
             key=key,
-            model=model,
-            param_names=tuple(names),
-            lower=np.asarray(lower, float),
-            upper=np.asarray(upper, float),
-            free=np.asarray(free, bool),
-            fixed=np.asarray(fixed, float),
+            model=spec.name,
+            param_names=spec.names,
+            lower=spec.lower,
+            upper=spec.upper,
+            free=spec.free,
+            fixed=spec.fixed,
             experiments=tuple(experiments),
             pop_size=c["pop_size"],
             generations=generations,
@@ -164,12 +282,18 @@ class _Diagnosis:
             strategy=c["strategy"],
             seed=job_seed(c["seed"], key),
             init=init,
-            substeps=c["substeps"],
+            substeps=substeps,
             hold=c["hold"],
+            polish=c["polish"],
         )
 
     def rng(self, key: str) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence(job_seed(self.cfg["seed"], key + "/init")))
+
+    def predict(self, res: FitResult, label: str, substeps: int) -> np.ndarray:
+        return get_model(res.model).simulate(
+            res.best, self.inputs[label], self.dt, substeps=substeps, hold=self.cfg["hold"]
+        )
 
 
 def _jittered(population: np.ndarray, best: np.ndarray, free: np.ndarray, rng, lower, upper) -> np.ndarray:
@@ -180,9 +304,422 @@ def _jittered(population: np.ndarray, best: np.ndarray, free: np.ndarray, rng, l
     return np.clip(pop, lower, upper)[:, free]
 
 
-def _pick(results: Sequence[FitResult]) -> FitResult:
-    """The result with the lowest training cost (never the held-out MSE)."""
-    return min(results, key=lambda r: r.best_cost)
+# --------------------------------------------------------------------------------------------------
+# fits that converge, integrate stably and carry their criterion
+
+
+def _converge(
+    d: _Diagnosis, groups: Mapping[str, tuple[_Spec, list[FitJob]]], substeps: int
+) -> dict[str, _Group]:
+    """Run each group's seed jobs (one batch), then continue seeds that disagree until they agree.
+
+    A seed agrees when its training cost is within ``agree_rtol`` (relative) of the group's best.
+    Disagreeing seeds are continued from their own final population (member 0 their best) for the
+    same number of generations, polished, in one batch over all groups, at most ``max_extensions``
+    times; a seed that gains less than ``agree_rtol`` in an extension has stalled (another basin)
+    and is not continued again.
+    """
+    rtol = d.cfg["agree_rtol"]
+    order = [(g, k) for g, (_s, jobs) in groups.items() for k in range(len(jobs))]
+    flat = d.run([groups[g][1][k] for g, k in order])
+    results = {g: [None] * len(groups[g][1]) for g in groups}
+    for (g, k), r in zip(order, flat, strict=True):
+        results[g][k] = r
+    stalled = {g: set() for g in groups}
+    ext = {g: 0 for g in groups}
+
+    def agreeing(rs):
+        costs = np.array([r.best_cost for r in rs])
+        best = np.min(costs)
+        if not np.isfinite(best):
+            return []
+        return [k for k, c in enumerate(costs) if c <= best * (1.0 + rtol) + 1e-12]
+
+    for n_ext in range(1, d.cfg["max_extensions"] + 1):
+        todo = []
+        for g, (spec, jobs) in groups.items():
+            ok = set(agreeing(results[g]))
+            for k, r in enumerate(results[g]):
+                if k in ok or k in stalled[g] or not np.isfinite(r.best_cost):
+                    continue
+                job = jobs[k]
+                pop = np.array(r.population, float)
+                pop[0] = r.best
+                init = np.clip(pop, spec.lower, spec.upper)[:, spec.free]
+                todo.append(
+                    (
+                        g,
+                        k,
+                        replace(
+                            job,
+                            key=f"{job.key}/x{n_ext}",
+                            init=init,
+                            seed=job_seed(d.cfg["seed"], f"{job.key}/x{n_ext}"),
+                        ),
+                    )
+                )
+        if not todo:
+            break
+        new = d.run([j for _g, _k, j in todo])
+        for (g, k, _j), r in zip(todo, new, strict=True):
+            old = results[g][k]
+            if not r.best_cost < old.best_cost * (1.0 - rtol):
+                stalled[g].add(k)
+            if r.best_cost <= old.best_cost:
+                results[g][k] = r
+            ext[g] = n_ext
+    out = {}
+    for g, (spec, jobs) in groups.items():
+        ok = agreeing(results[g])
+        out[g] = _Group(
+            label=g,
+            spec=spec,
+            seeds=results[g],
+            substeps=substeps,
+            converged=len(ok) == len(jobs),
+            agreeing=ok,
+            extensions=ext[g],
+        )
+    return out
+
+
+def _check_step(d: _Diagnosis, grp: _Group) -> bool:
+    """Whether the group's best fit integrates stably and accurately on every experiment's input.
+
+    Simulated at the group's substeps and at twice as many; records the eq. 8 change (percent) per
+    experiment. Only inputs are read, the held-out one included.
+    """
+    res = grp.best
+    change, finite = {}, True
+    for lab in d.labels:
+        p1 = d.predict(res, lab, grp.substeps)
+        p2 = d.predict(res, lab, 2 * grp.substeps)
+        if not (np.all(np.isfinite(p1)) and np.all(np.isfinite(p2))):
+            change[lab] = float("inf")
+            finite = False
+            continue
+        var = float(np.var(p2))
+        change[lab] = float(100.0 * np.mean((p1 - p2) ** 2) / var) if var > 0 else 0.0
+    ok = finite and max(change.values()) <= d.step_tol
+    grp.step = {
+        "substeps": [grp.substeps, 2 * grp.substeps],
+        "change": change,
+        "tolerance": d.step_tol,
+        "ok": ok,
+    }
+    return ok
+
+
+def _fit_groups(
+    d: _Diagnosis,
+    stage: str,
+    plans: Mapping[str, tuple[_Spec, list[np.ndarray | None]]],
+    generations: int,
+    substeps: int,
+    *,
+    criterion: bool = True,
+) -> dict[str, _Group]:
+    """Fit every planned group (one job per seed start), converged, at a stable step, with criterion.
+
+    ``plans``: ``{label: (spec, [init per seed])}``. A group whose best fit fails the step check is
+    refitted from the same starts at twice the substeps, up to ``max_substeps``; still failing, it
+    is marked diverged (it then takes no part in any choice).
+    """
+    out: dict[str, _Group] = {}
+    pending = dict(plans)
+    s = substeps
+    while pending:
+        jobs = {}
+        for g, (spec, inits) in pending.items():
+            tag = "" if s == substeps else f"/ss{s}"
+            jobs[g] = (
+                spec,
+                [
+                    d.job(d.key(stage, g, f"s{k}") + tag, spec, d.train, generations, init, s)
+                    for k, init in enumerate(inits)
+                ],
+            )
+        fitted = _converge(d, jobs, s)
+        retry = {}
+        for g, grp in fitted.items():
+            if _check_step(d, grp):
+                out[g] = grp
+            elif 2 * s <= d.cfg["max_substeps"]:
+                retry[g] = pending[g]
+                d.say(
+                    f"  {stage} {g}: unstable or inexact at {s} substep(s) ({grp.step['change']}); "
+                    f"refitting at {2 * s}"
+                )
+            else:
+                grp.diverged = True
+                out[g] = grp
+                d.say(f"  {stage} {g}: diverged or inexact even at {s} substeps; reported as diverged")
+        pending = retry
+        s *= 2
+    if criterion:
+        _criterion(d, stage, out)
+    return out
+
+
+def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
+    """The training-only criterion of every seed of every group (cross-validation or FPE)."""
+    live = {g: grp for g, grp in groups.items() if not grp.diverged}
+    if d.folds:
+        jobs, where = [], []
+        for g, grp in live.items():
+            spec = grp.spec
+            for k, res in enumerate(grp.seeds):
+                for v, fit_on in d.folds:
+                    key = d.key(stage, g, f"s{k}", f"cv={v}")
+                    init = _jittered(res.population, res.best, spec.free, d.rng(key), spec.lower, spec.upper)
+                    jobs.append(d.job(key, spec, fit_on, d.cfg["fold_generations"], init, grp.substeps))
+                    where.append((g, k, v))
+        results = d.run(jobs)
+        for grp in live.values():
+            grp.folds = {v: [None] * len(grp.seeds) for v, _ in d.folds}
+            grp.crit = [0.0] * len(grp.seeds)
+        for (g, k, v), r in zip(where, results, strict=True):
+            live[g].folds[v][k] = r
+            m = r.mse.get(v)
+            live[g].crit[k] += float(m) if m is not None and np.isfinite(m) else float("inf")
+    else:
+        (lab, _u, y) = d.train_records[0]
+        for grp in live.values():
+            crit = []
+            for res in grp.seeds:
+                r = y - d.predict(res, lab, grp.substeps)
+                n_eff = _n_eff(r)
+                k = grp.spec.n_free
+                crit.append(res.best_cost * (n_eff + k) / (n_eff - k) if n_eff > k else float("inf"))
+            grp.crit = crit
+    for grp in groups.values():
+        if grp.diverged:
+            grp.crit = [float("inf")] * len(grp.seeds)
+
+
+def _n_eff(r: np.ndarray) -> float:
+    """Sample count deflated by the lag-one autocorrelation, :math:`N (1 - \\rho_1) / (1 + \\rho_1)`."""
+    r = np.asarray(r, float) - np.mean(r)
+    den = float(r @ r)
+    rho = float(np.clip((r[1:] @ r[:-1]) / den if den > 0 else 0.0, -0.99, 0.99))
+    return r.size * (1.0 - rho) / (1.0 + rho)
+
+
+# --------------------------------------------------------------------------------------------------
+# candidates
+
+
+def _refit_plan(cur: _Group, effect: str, row, scales: priors.Scales, d: _Diagnosis, stage: str):
+    """The spec of ``current + effect`` and its per-seed starts; and the ablation's starts (the same
+    starts with the effect's parameters at their off values, projected onto the current model)."""
+    spec0 = cur.spec
+    eff = effects.EFFECT_SPECS[effect]
+    b = priors.effect_bounds(effect, scales)
+    fixed_vals = {p: b[p][0] for p in eff.fixed}
+    inits, ablation = [], []
+    spec = None
+    for k, res in enumerate(cur.seeds):
+        name, names, vec = whichmod.augmented_vector(spec0.name, res.best, effect, fixed_vals)
+        lo = dict(zip(spec0.names, spec0.lower, strict=True))
+        hi = dict(zip(spec0.names, spec0.upper, strict=True))
+        fr = dict(zip(spec0.names, np.asarray(spec0.free, bool), strict=True))
+        val = dict(zip(names, vec, strict=True))
+        for p in eff.params:
+            # a fixed constant's "box" is a point; widen it so the bounds check passes (not searched)
+            lo[p], hi[p] = (val[p] - 1.0, val[p] + 1.0) if p in eff.fixed else b[p]
+            fr[p] = p not in eff.fixed
+        lower = np.array([lo[p] for p in names], float)
+        upper = np.array([hi[p] for p in names], float)
+        free = np.array([fr[p] for p in names], bool)
+        fixed_full = np.array(vec, float)
+        if spec is None:
+            spec = _Spec(name, tuple(names), lower, upper, free, fixed_full)
+        key = d.key(stage, effect, f"s{k}")
+        init = whichmod.refit_init(
+            res.population,
+            res.param_names,
+            spec0.free,
+            names,
+            vec,
+            free,
+            lower,
+            upper,
+            effect,
+            row,
+            d.rng(key),
+        )
+        inits.append(init)
+        # the ablation: the same start, base columns only (the effect off)
+        full = np.tile(vec, (init.shape[0], 1))
+        full[:, free] = init
+        cols = [names.index(p) for p in spec0.names]
+        base_full = full[:, cols]
+        ablation.append(np.clip(base_full, spec0.lower, spec0.upper)[:, spec0.free])
+    # the augmented fixed vector: off values for the effect, the current best for the base
+    return spec, inits, ablation
+
+
+def credited(candidate: float, ablation: float, margin: float) -> bool:
+    """Whether an effect is credited against its ablation: the ablation (the same refit from the
+    same start with the effect's own parameters held off, same budget) must stay above the
+    candidate's criterion by more than the acceptance margin. Otherwise what the refit gained is
+    what re-tuning the nominal from that start gains, and the effect is not credited."""
+    return bool(ablation - candidate > margin)
+
+
+def _judge(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group], min_gain: float) -> dict:
+    """Choose and judge the candidates of one round on the training criterion only."""
+    g = d.cfg["gap_factor"]
+    floor = _criterion_floor(d, ref, cands)
+    ref_val = ref.value
+    significant = bool(ref_val > max(g * floor, floor + 1e-3))
+    live = {e: c for e, c in cands.items() if not c.diverged and np.isfinite(c.value)}
+    best = min(live, key=lambda e: live[e].value) if live else None
+    out = {
+        "criterion_floor": floor,
+        "reference": ref_val,
+        "reference_spread": ref.spread,
+        "significant": significant,
+        "best": best,
+        "gain": None,
+        "margin": None,
+        "strength": None,
+        "strength_spread": None,
+        "passed": False,
+    }
+    if best is None:
+        return out
+    c = live[best]
+    gap = ref_val - floor
+    gain = ref_val - c.value
+    margin = max(3.0 * ref.spread, 3.0 * c.spread, min_gain * max(gap, 0.0), 0.1 * floor)
+    per_seed = [(ref_val - c.crit[k]) / gap for k in c.agreeing] if gap > 0 else []
+    out.update(
+        gain=gain,
+        margin=margin,
+        strength=gain / gap if gap > 0 else None,
+        strength_spread=robust_spread(per_seed),
+        strength_per_seed=per_seed,
+        passed=bool(significant and gain > margin),
+    )
+    return out
+
+
+def _criterion_floor(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group]) -> float:
+    """The criterion's noise floor: each validation (training) experiment's floor, read from its
+    output and from the residuals of the reference and the best candidate (the smallest of these
+    upper bounds)."""
+    labels = [v for v, _ in d.folds] or [d.train[0]]
+    fits = [ref, *(c for c in cands.values() if not c.diverged)]
+    total = 0.0
+    for lab in labels:
+        y = dict((r[0], r[2]) for r in d.train_records)[lab]
+        est = [gapmod.noise_floor(y, None, d.fs)["floor"]]
+        for grp in fits:
+            p = d.predict(grp.best, lab, grp.substeps)
+            if np.all(np.isfinite(p)):
+                est.append(gapmod.noise_floor(y, y - p, d.fs)["floor"])
+        total += min(est)
+    return total
+
+
+def _round(
+    d: _Diagnosis, r: int, cur: _Group, remaining: Sequence[str], scales: priors.Scales, min_gain: float
+) -> dict:
+    """One round: score tests, refits of the candidates and a control, choice, ablation."""
+    c = d.cfg
+    stage = f"round{r}"
+    t0 = time.perf_counter()
+    rows = whichmod.score_tests(
+        cur.spec.name,
+        cur.best.best,
+        cur.spec.free,
+        list(remaining),
+        d.train_records,
+        d.dt,
+        scales,
+        substeps=cur.substeps,
+        hold=c["hold"],
+    )
+    d.say(
+        f"round {r} from {cur.spec.name}: score tests "
+        + ", ".join(f"{row['effect']} {row['score']:.3g}" for row in rows[: c["top_k"]])
+    )
+    # the control: the current model continued with the refits' budget
+    ctl_init = [
+        _jittered(
+            res.population,
+            res.best,
+            cur.spec.free,
+            d.rng(d.key(stage, "control", f"s{k}")),
+            cur.spec.lower,
+            cur.spec.upper,
+        )
+        for k, res in enumerate(cur.seeds)
+    ]
+    plans = {"control": (cur.spec, ctl_init)}
+    abl_inits = {}
+    for row in rows[: c["top_k"]]:
+        spec, inits, abl = _refit_plan(cur, row["effect"], row, scales, d, stage)
+        plans[row["effect"]] = (spec, inits)
+        abl_inits[row["effect"]] = abl
+    groups = _fit_groups(d, stage, plans, c["refit_generations"], cur.substeps)
+    ref = groups.pop("control")
+    d.say(f"  control {ref.spec.name}: criterion {ref.value:.4g} (converged {ref.converged})")
+    for e, grp in groups.items():
+        d.say(f"  candidate {e}: criterion {grp.value:.4g} (converged {grp.converged}, {grp.status})")
+    verdict = _judge(d, ref, groups, min_gain)
+    rescued = False
+    if not verdict["passed"] and verdict["significant"] and len(rows) > c["top_k"]:
+        rescued = True
+        plans = {}
+        for row in rows[c["top_k"] :]:
+            spec, inits, abl = _refit_plan(cur, row["effect"], row, scales, d, stage)
+            plans[row["effect"]] = (spec, inits)
+            abl_inits[row["effect"]] = abl
+        more = _fit_groups(d, stage, plans, c["refit_generations"], cur.substeps)
+        for e, grp in more.items():
+            d.say(f"  candidate {e}: criterion {grp.value:.4g} (converged {grp.converged}, {grp.status})")
+        groups.update(more)
+        verdict = _judge(d, ref, groups, min_gain)
+    ablation = None
+    accepted = None
+    if verdict["passed"]:
+        best = verdict["best"]
+        abl = _fit_groups(
+            d, stage, {f"ablation-{best}": (cur.spec, abl_inits[best])}, c["refit_generations"], cur.substeps
+        )[f"ablation-{best}"]
+        abl_gain = ref.value - abl.value
+        cand_val = groups[best].value
+        refuted = credited(cand_val, abl.value, verdict["margin"])
+        ablation = {
+            **abl.record(),
+            "gain": abl_gain,
+            "effect_gain_over_ablation": abl.value - cand_val,
+            "refuted": refuted,
+        }
+        d.say(
+            f"  ablation of {best}: criterion {abl.value:.4g}; "
+            f"the effect {'is' if refuted else 'is not'} credited"
+        )
+        if refuted:
+            accepted = best
+    d.say(f"round {r}: accepted {accepted!r} ({time.perf_counter() - t0:.0f} s)")
+    return {
+        "rows": rows,
+        "reference": ref,
+        "groups": groups,
+        "judge": verdict,
+        "rescued": rescued,
+        "ablation": ablation,
+        "accepted": accepted,
+        "min_gain": min_gain,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+# --------------------------------------------------------------------------------------------------
+# the diagnosis
 
 
 def diagnose(
@@ -196,6 +733,7 @@ def diagnose(
     generations: int = 150,
     refit_generations: int = 80,
     where_generations: int = 40,
+    fold_generations: int | None = None,
     F: float = 0.5,
     CR: float = 0.9,
     strategy: str = "rand1bin",
@@ -207,50 +745,64 @@ def diagnose(
     substeps: int = 1,
     hold: str = "zoh",
     seed: int = 0,
-    min_gain: float = 0.2,
+    min_gain: float = 0.5,
     min_gain_next: float = 0.5,
     gap_factor: float = 1.5,
+    polish: bool = True,
+    agree_rtol: float = 1e-3,
+    max_extensions: int = 2,
+    step_tol: float = 0.1,
+    max_substeps: int = 8,
     key_prefix: str = "",
+    progress: Callable[[str], None] | None = None,
 ) -> dict:
-    """Diagnose the gap between ``nominal`` and ``dataset``, proven on the ``heldout`` experiment.
+    """Diagnose the gap between ``nominal`` and ``dataset``; report it on the ``heldout`` experiment.
 
     Parameters
     ----------
     dataset : measured data in the layout of :mod:`pipeline.data`, at least two experiments.
     nominal : the nominal model, a family of :data:`pipeline.models.effects.FAMILIES`.
-    heldout : label of the experiment kept out of every fit and used to judge the effects.
+    heldout : label of the experiment kept out of every fit and every choice; its output is read
+        only to report the gap before and after.
     fit : the fitting service (:func:`pipeline.diagnose.fitting.fit_local` or a Dask-backed one).
-    seeds : independent DE runs per fit (their spread is the acceptance margin's yardstick).
+    seeds : independent DE runs per fit (their robust spread is the acceptance's yardstick).
     pop_size, generations : DE population and baseline generations.
-    refit_generations : generations of the warm-started refits and of the nominal control.
+    refit_generations : generations of the warm-started refits, controls and ablations.
     where_generations : generations of the single-experiment fits of the MSE matrix.
+    fold_generations : generations of the cross-validation refits (default ``refit_generations``).
     F, CR, strategy : DE settings (every stage).
-    top_k : candidates refitted per round.
-    max_effects : effects accepted at most (1 or 2 rounds; more rounds are allowed).
+    top_k : candidates refitted per round before the rest are tried.
+    max_effects : rounds (effects accepted) at most.
     candidates : effects to consider (default: every effect the family takes).
     bounds : nominal search box ``{param: (lo, hi)}`` (default :data:`NOMINAL_BOUNDS`).
     fixed : nominal parameters held at a known value (``{"m": 1.0}``).
-    substeps : RK4 steps per sample in every fit.
+    substeps : RK4 steps per sample to start from (raised per model where it is needed).
     hold : input hold between samples, ``"zoh"`` (default) or ``"linear"``.
     seed : root of every random stream (each job's stream is keyed by its name).
-    min_gain : share of the gap above the floor an accepted effect must close at least.
-    min_gain_next : the same for a second (third, ...) effect: stricter, because once the main
-        effect is in, an extra term mostly buys a little of the first refit's unconverged rest.
-    gap_factor : a held-out MSE below ``gap_factor`` times the floor counts as "at the floor".
+    min_gain : share of the criterion's gap above its floor the first effect must close.
+    min_gain_next : the same for a further effect.
+    gap_factor : a criterion below ``gap_factor`` times its floor counts as "at the floor".
+    polish : refine every DE fit by least squares (:mod:`pipeline.polish`).
+    agree_rtol : seeds agree when their training costs are within this relative tolerance.
+    max_extensions : continuations of disagreeing seeds at most.
+    step_tol : the integration check's tolerance, a share of the smallest training noise floor.
+    max_substeps : the most RK4 substeps any model is raised to.
     key_prefix : prepended to every job key (a dataset id when several share a store).
+    progress : called with one line per stage, round and candidate (default: ``logging`` INFO).
 
     Returns
     -------
     dict
         The ``diagnosis.json`` structure of DESIGN.md: ``nominal_model``, ``heldout``,
-        ``baseline {params, mse, cost, seeds}``, ``where {...}``, ``ranking [{effect, score,
-        p_value, heldout_mse}]``, ``effect`` (the first accepted effect, ``"none"`` or
-        ``"unknown"``), ``gap {before, after, floor, shrink}``; and ``effects`` (every accepted
-        effect in order), ``model`` (the final model name), ``refit {model, params, mse}``,
-        ``rounds`` (per round: ranking, candidates' held-out MSE per seed, margin), ``preconditions``
-        (noise floors, integrator step, identifiability), ``settings`` and ``timing``.
+        ``baseline {params, mse, cost, seeds, converged}``, ``where``, ``ranking [{effect, score,
+        p_value, heldout_mse, status}]``, ``effect`` (the first accepted effect, ``"none"`` or
+        ``"unknown"``), ``gap {before, after, floor, shrink, shrink_per_seed, significant}`` on the
+        held-out experiment; and ``chosen_by`` (the training-only criterion and its values),
+        ``strength``, ``verdict_help``, ``effects``, ``model``, ``refit``, ``rounds``, ``fits``
+        (every fit group: converged, substeps, status), ``preconditions``, ``settings``, ``timing``.
     """
     t_start = time.perf_counter()
+    say = progress or log.info
     if nominal not in effects.FAMILIES:
         raise ValueError(
             f"nominal model {nominal!r} has no effect library; known: {', '.join(effects.FAMILIES)}"
@@ -268,11 +820,17 @@ def diagnose(
             f"input_kind={kinds[0]!r}, output_kind={kinds[1]!r}"
         )
     cand = list(fam.effects if candidates is None else candidates)
+    if not cand:
+        raise ValueError("candidates is empty: the diagnosis needs at least one effect to consider")
     for e in cand:
         effects.parse_name(f"{nominal}+{e}")  # refuses unknown or inapplicable effects
     if seeds < 1 or top_k < 1 or max_effects < 1:
         raise ValueError(
             f"need seeds >= 1, top_k >= 1, max_effects >= 1; got {seeds}, {top_k}, {max_effects}"
+        )
+    if not (substeps >= 1 and max_substeps >= substeps):
+        raise ValueError(
+            f"need 1 <= substeps <= max_substeps; got substeps={substeps}, max_substeps={max_substeps}"
         )
     settings = dict(
         seeds=seeds,
@@ -280,6 +838,7 @@ def diagnose(
         generations=generations,
         refit_generations=refit_generations,
         where_generations=where_generations,
+        fold_generations=fold_generations or refit_generations,
         F=F,
         CR=CR,
         strategy=strategy,
@@ -292,9 +851,14 @@ def diagnose(
         min_gain=min_gain,
         min_gain_next=min_gain_next,
         gap_factor=gap_factor,
+        polish=polish,
+        agree_rtol=agree_rtol,
+        max_extensions=max_extensions,
+        step_tol=step_tol,
+        max_substeps=max_substeps,
         key_prefix=key_prefix,
     )
-    d = _Diagnosis(dataset, nominal, heldout, fit, settings)
+    d = _Diagnosis(dataset, nominal, heldout, fit, settings, say)
     timing: dict[str, float] = {}
 
     # ---- 1. baseline -------------------------------------------------------------------------
@@ -306,264 +870,219 @@ def diagnose(
     fixed = dict(fixed or {})
     free = np.array([p not in fixed for p in names])
     fixed_vec = np.array([fixed.get(p, 0.5 * (box[p][0] + box[p][1])) for p in names], float)
+    base_spec = _Spec(nominal, tuple(names), lower, upper, free, fixed_vec)
     t0 = time.perf_counter()
-    base_jobs = [
-        d.job(
-            d.key("baseline", nominal, f"s{k}"),
-            nominal,
-            names,
-            lower,
-            upper,
-            free,
-            fixed_vec,
-            d.train,
-            generations,
+    say(f"diagnosis of {nominal}, held out {heldout!r}, trained on {d.train}: baseline, {seeds} seeds")
+    # the baseline needs no criterion of its own: each round's control (the same model continued
+    # with the refits' budget) is the reference the candidates are judged against
+    base = _fit_groups(
+        d, "baseline", {nominal: (base_spec, [None] * seeds)}, generations, substeps, criterion=False
+    )[nominal]
+    if base.diverged:
+        raise ValueError(
+            f"the nominal {nominal!r} fitted on {d.train} diverges on some experiment's input even at "
+            f"{max_substeps} substeps ({base.step['change']}); the box or the record is unsuitable"
         )
-        for k in range(seeds)
-    ]
-    base_res = d.run(base_jobs)
     timing["baseline"] = time.perf_counter() - t0
-    base_best = _pick(base_res)
-    theta = base_best.best
+    say(
+        f"baseline: training cost {base.best.best_cost:.4g} %, seeds converged {base.converged} "
+        f"({len(base.agreeing)}/{seeds} agree), {base.substeps} substep(s)"
+    )
+    theta = base.best.best
     model = get_model(nominal)
 
-    # ---- preconditions ----------------------------------------------------------------------
+    # ---- preconditions (training outputs only) ----------------------------------------------
     t0 = time.perf_counter()
-    simulate = functools.partial(model.simulate, hold=hold)
-    preds = {lab: simulate(theta, u, d.dt, substeps=substeps) for lab, u, _ in d.records}
-    floors = {lab: gapmod.noise_floor(y, y - preds[lab], d.fs) for lab, _, y in d.records}
-    floor = floors[heldout]["floor"]
-    integ = gapmod.integrator_check(simulate, theta, d.records, d.dt)
+    s0 = base.substeps
+
+    def sim(p, u, dt, *, substeps=1):
+        # the checks' substeps count in multiples of the baseline's own
+        return model.simulate(p, u, dt, substeps=substeps * s0, hold=hold)
+
+    train_floors = {
+        lab: gapmod.noise_floor(y, y - d.predict(base.best, lab, s0), d.fs) for lab, _, y in d.train_records
+    }
+    integ = gapmod.integrator_check(sim, theta, d.records, d.dt)
     ident = gapmod.identifiability(
-        simulate, theta, names, free, d.train_records, d.dt, residual_mse=base_best.best_cost
+        sim, theta, names, free, d.train_records, d.dt, residual_mse=base.best.best_cost
     )
-    scales = _scales(nominal, theta, d.records, d.dt, substeps, hold)
+    scales = priors.fit_scales(nominal, theta, [u for _, u, _ in d.records], d.dt, substeps=s0, hold=hold)
     timing["preconditions"] = time.perf_counter() - t0
 
-    # ---- 2. score tests, round 1 ------------------------------------------------------------
+    # where fits: the nominal on each training experiment alone (the held-out one is never fitted)
     t0 = time.perf_counter()
-    rows1 = whichmod.score_tests(
-        nominal, theta, free, cand, d.train_records, d.dt, scales, substeps=substeps, hold=hold
-    )
-    timing["score_tests"] = time.perf_counter() - t0
-
-    # ---- 3. batch 2: control, refits, where fits ---------------------------------------------
-    t0 = time.perf_counter()
-    control_jobs = []
-    for k, res in enumerate(base_res):
-        key = d.key("control", nominal, f"s{k}")
-        init = _jittered(res.population, res.best, free, d.rng(key), lower, upper)
-        control_jobs.append(
-            d.job(key, nominal, names, lower, upper, free, fixed_vec, d.train, refit_generations, init)
-        )
-    refit_jobs, refit_meta = _refit_jobs(
-        d, nominal, base_res, lower, upper, free, rows1[:top_k], scales, "refit1"
-    )
     where_jobs = []
-    for lab in d.labels:
+    for lab in d.train:
         key = d.key("where", nominal, f"train={lab}")
-        init = _jittered(base_res[0].population, base_res[0].best, free, d.rng(key), lower, upper)
-        where_jobs.append(
-            d.job(key, nominal, names, lower, upper, free, fixed_vec, [lab], where_generations, init)
-        )
-    res2 = d.run([*control_jobs, *refit_jobs, *where_jobs])
-    timing["refit1"] = time.perf_counter() - t0
-    control_res = res2[: len(control_jobs)]
-    refit_res = res2[len(control_jobs) : len(control_jobs) + len(refit_jobs)]
-    where_res = res2[len(control_jobs) + len(refit_jobs) :]
+        init = _jittered(base.best.population, theta, free, d.rng(key), lower, upper)
+        where_jobs.append(d.job(key, base_spec, [lab], where_generations, init, s0))
+    where_res = d.run(where_jobs)
+    timing["where"] = time.perf_counter() - t0
 
-    # the nominal per seed: baseline or its continuation, whichever trains better
-    nominal_per_seed = [_pick([b, c]) for b, c in zip(base_res, control_res, strict=True)]
-    current = _pick(nominal_per_seed)
-    before = current.mse[heldout]
-    spread = _spread([r.mse[heldout] for r in nominal_per_seed])
-
-    round1 = _judge(d, rows1, refit_meta, refit_res, before, floor, spread, min_gain)
-    round1 = _rescue(
-        d,
-        round1,
-        nominal,
-        base_res,
-        lower,
-        upper,
-        free,
-        rows1,
-        refit_meta,
-        refit_res,
-        scales,
-        "refit1",
-        floor,
-    )
-    floor = round1["floor"]
-    rounds = [round1]
+    # ---- 2. rounds ---------------------------------------------------------------------------
+    rounds: list[dict] = []
     accepted: list[str] = []
-    final = current
-    final_per_seed = nominal_per_seed
-    baseline_before = before
-    if round1["accepted"] is not None:
-        accepted.append(round1["accepted"])
-        final = round1["result"]
-        final_per_seed = round1["per_seed"]
-
-    # ---- 5. further rounds ------------------------------------------------------------------
-    while (
-        accepted
-        and len(accepted) < max_effects
-        and final.mse[heldout] > gap_factor * floor
-        and rounds[-1]["accepted"] is not None
-    ):
-        # what is left may be the integrator's: the accepted model at 2 substeps against 1
-        step_change = _step_change(d, final)
-        rounds[-1]["step_change"] = step_change
-        if final.mse[heldout] - floor < 2.0 * step_change:
-            break
-        # and a further effect must show on the data it is fitted to: once the accepted model fits
-        # the training experiments to their noise floor, a held-out gain from one more term is the
-        # extrapolation of the first effect's estimate, not a second effect
-        train_floor = sum(min(floors[lab]["floor"], _floor_from(d, final, lab)) for lab in d.train)
-        rounds[-1]["train_floor"] = train_floor
-        if not final.best_cost > gap_factor * train_floor:
-            break
-        t0 = time.perf_counter()
-        stage = f"refit{len(accepted) + 1}"
-        base_name = final.model
-        base_free, base_lower, base_upper = (rounds[-1][k] for k in ("free", "lower", "upper"))
+    cur = base
+    for r in range(1, max_effects + 1):
         remaining = [e for e in cand if e not in accepted]
         if not remaining:
             break
-        rows = whichmod.score_tests(
-            base_name,
-            final.best,
-            base_free,
-            remaining,
-            d.train_records,
-            d.dt,
-            scales,
-            substeps=substeps,
-            hold=hold,
-        )
-        ctl_jobs = []
-        for k, res in enumerate(final_per_seed):
-            key = d.key("control", base_name, f"s{k}")
-            init = _jittered(res.population, res.best, base_free, d.rng(key), base_lower, base_upper)
-            ctl_jobs.append(
-                d.job(
-                    key,
-                    base_name,
-                    res.param_names,
-                    base_lower,
-                    base_upper,
-                    base_free,
-                    res.best,
-                    d.train,
-                    refit_generations,
-                    init,
-                )
-            )
-        r_jobs, r_meta = _refit_jobs(
-            d, base_name, final_per_seed, base_lower, base_upper, base_free, rows[:top_k], scales, stage
-        )
-        res_n = d.run([*ctl_jobs, *r_jobs])
-        ctl = res_n[: len(ctl_jobs)]
-        per_seed = [_pick([a, b]) for a, b in zip(final_per_seed, ctl, strict=True)]
-        cur = _pick(per_seed)
-        b_n = cur.mse[heldout]
-        s_n = _spread([r.mse[heldout] for r in per_seed])
-        rnd = _judge(d, rows, r_meta, res_n[len(ctl_jobs) :], b_n, floor, s_n, min_gain_next)
-        rnd = _rescue(
-            d,
-            rnd,
-            base_name,
-            final_per_seed,
-            base_lower,
-            base_upper,
-            base_free,
-            rows,
-            r_meta,
-            res_n[len(ctl_jobs) :],
-            scales,
-            stage,
-            floor,
-        )
-        timing[stage] = time.perf_counter() - t0
-        floor = rnd["floor"]
+        rnd = _round(d, r, cur, remaining, scales, min_gain if r == 1 else min_gain_next)
+        timing[f"round{r}"] = rnd["seconds"]
         rounds.append(rnd)
         if rnd["accepted"] is None:
-            final, final_per_seed = cur, per_seed
             break
         accepted.append(rnd["accepted"])
-        final = rnd["result"]
-        final_per_seed = rnd["per_seed"]
+        cur = rnd["groups"][rnd["accepted"]]
+        # a further round only on a gap the accepted model still leaves on the training data
+        j = rnd["judge"]
+        if not cur.value > max(gap_factor * j["criterion_floor"], j["criterion_floor"] + 1e-3):
+            break
 
-    # ---- 6. verdict and gap -----------------------------------------------------------------
-    after = final.mse[heldout] if accepted else baseline_before
-    gap_significant = bool(baseline_before > max(gap_factor * floor, floor + 1e-3))
+    # ---- 3. verdict (training only) ---------------------------------------------------------
+    first = rounds[0]
+    j1 = first["judge"]
     if accepted:
         verdict = accepted[0]
     else:
-        verdict = "unknown" if gap_significant else "none"
+        verdict = "unknown" if j1["significant"] else "none"
+    reference = first["reference"]
+
+    # ---- 4. the held-out experiment, read once ----------------------------------------------
+    ((_, _u, y_h),) = experiment_arrays(dataset, heldout)
+    final = cur if accepted else reference
+    pred_before = d.predict(reference.best, heldout, reference.substeps)
+    pred_after = d.predict(final.best, heldout, final.substeps)
+    before = reference.best.mse[heldout]
+    after = final.best.mse[heldout] if accepted else before
+    floor_h = gapmod.noise_floor(y_h, y_h - pred_before, d.fs)["floor"]
+    if np.all(np.isfinite(pred_after)):
+        floor_h = min(floor_h, gapmod.noise_floor(y_h, y_h - pred_after, d.fs)["floor"])
+    held_significant = bool(before > max(gap_factor * floor_h, floor_h + 1e-3))
+    shrink_seeds = []
+    if accepted:
+        for k in final.agreeing:
+            s = gapmod.shrink(before, final.seeds[k].mse[heldout], floor_h)
+            if s is not None:
+                shrink_seeds.append(s)
 
     matrix = {r.experiments[0]: dict(r.mse) for r in where_res}
-    matrix["joint"] = dict(current.mse)
+    matrix["joint"] = dict(base.best.mse)
     nominal_states = {}
     for lab, u, _ in d.records:
-        st = effects.states(nominal, current.best, u, d.dt, substeps=substeps, hold=hold)
+        st = effects.states(nominal, theta, u, d.dt, substeps=s0, hold=hold)
         nominal_states[lab] = {"x": st["x"], "v": st["v"]}
-    preds = {lab: simulate(current.best, u, d.dt, substeps=substeps) for lab, u, _ in d.records}
+    preds = {lab: d.predict(base.best, lab, s0) for lab in d.labels}
     where = wheremod.where_maps(d.records, preds, nominal_states, d.fs, matrix=matrix)
-    where["summary"]["heldout_mse"] = before
+    where["summary"]["heldout_mse"] = base.best.mse[heldout]
 
     ranking = []
-    for row in rows1:
+    for row in first["rows"]:
+        grp = first["groups"].get(row["effect"])
+        status = "not refitted" if grp is None else ("diverged" if grp.status == "diverged" else "refitted")
         ranking.append(
             {
                 "effect": row["effect"],
                 "score": row["score"],
                 "p_value": row["p_value"],
-                "heldout_mse": round1["heldout"].get(row["effect"]),
+                "criterion": None if grp is None else grp.value,
+                "heldout_mse": None if grp is None or grp.diverged else grp.best.mse.get(heldout),
+                "status": status,
             }
         )
+    criterion_name = (
+        "leave-one-training-experiment-out cross-validation: sum of eq. 8 MSE on each training "
+        "experiment of the model refitted on the others"
+        if d.folds
+        else "Akaike's final prediction error of the training cost, C (N_eff + k) / (N_eff - k)"
+    )
+    fits = {"baseline": base.record()}
+    for r_i, rnd in enumerate(rounds, start=1):
+        fits[f"round{r_i}/control"] = rnd["reference"].record()
+        for e, grp in rnd["groups"].items():
+            fits[f"round{r_i}/{e}"] = grp.record()
     out = {
         "nominal_model": nominal,
         "heldout": heldout,
         "baseline": {
-            "params": dict(zip(names, current.best, strict=True)),
-            "mse": dict(current.mse),
-            "cost": current.best_cost,
+            "params": dict(zip(names, theta, strict=True)),
+            "mse": dict(base.best.mse),
+            "cost": base.best.best_cost,
+            "converged": base.converged,
+            "substeps": base.substeps,
             "seeds": {
-                "heldout_mse": [r.mse[heldout] for r in nominal_per_seed],
-                "train_cost": [r.best_cost for r in nominal_per_seed],
-                "spread": spread,
+                "train_cost": [r.best_cost for r in base.seeds],
+                "agreeing": base.agreeing,
+                "heldout_mse": [r.mse[heldout] for r in base.seeds],
             },
         },
         "where": where,
         "ranking": ranking,
         "effect": verdict,
         "effects": accepted,
-        "model": final.model if accepted else nominal,
+        "model": final.spec.name if accepted else nominal,
+        "chosen_by": {
+            "on": "training data only",
+            "training_experiments": d.train,
+            "criterion": criterion_name,
+            "folds": [{"validate": v, "fit_on": list(f)} for v, f in d.folds],
+            "floor": j1["criterion_floor"],
+            "reference": {"model": reference.spec.name, "value": reference.value, "spread": reference.spread},
+            "values": {e: g.value for e, g in first["groups"].items()},
+            "significant": j1["significant"],
+            "margin": j1["margin"],
+            "best": j1["best"],
+        },
+        "strength": {
+            "share_of_training_gap": j1["strength"] if accepted else None,
+            "spread_over_seeds": j1["strength_spread"] if accepted else None,
+            "best_candidate": j1["best"],
+            "best_candidate_share": j1["strength"],
+        },
+        "verdict_help": VERDICT_HELP["effect" if accepted else verdict],
         "refit": {
-            "model": final.model,
-            "params": dict(zip(final.param_names, final.best, strict=True)),
-            "mse": dict(final.mse),
+            "model": final.spec.name,
+            "params": dict(zip(final.best.param_names, final.best.best, strict=True)),
+            "mse": dict(final.best.mse),
+            "converged": final.converged,
+            "substeps": final.substeps,
         }
         if accepted
         else None,
         "gap": {
-            "before": baseline_before,
+            "before": before,
             "after": after,
-            "floor": floor,
-            "shrink": gapmod.shrink(baseline_before, after, floor) if accepted else 0.0,
-            "significant": gap_significant,
+            "floor": floor_h,
+            "shrink": gapmod.shrink(before, after, floor_h) if accepted else 0.0,
+            "shrink_per_seed": shrink_seeds,
+            "shrink_spread": robust_spread(shrink_seeds),
+            "significant": held_significant,
         },
         "rounds": [
-            {k: v for k, v in rnd.items() if k not in ("result", "per_seed", "free", "lower", "upper")}
+            {
+                "ranking": [
+                    {k: row[k] for k in ("effect", "score", "p_value", "grid_point")} for row in rnd["rows"]
+                ],
+                "refitted": list(rnd["groups"]),
+                "rescued": rnd["rescued"],
+                "judge": rnd["judge"],
+                "ablation": rnd["ablation"],
+                "accepted": rnd["accepted"],
+                "min_gain": rnd["min_gain"],
+                "heldout": {
+                    e: (None if g.diverged else g.best.mse.get(heldout)) for e, g in rnd["groups"].items()
+                },
+                "status": {e: g.status for e, g in rnd["groups"].items()},
+            }
             for rnd in rounds
         ],
+        "fits": fits,
         "preconditions": {
-            "noise_floor": {lab: f["floor"] for lab, f in floors.items()},
-            "heldout_floor": floor,
-            "noise_floor_detail": floors,
+            "noise_floor": {lab: f["floor"] for lab, f in train_floors.items()},
+            "heldout_floor": floor_h,
+            "noise_floor_detail": train_floors,
             "integrator": integ,
+            "step_tolerance": d.step_tol,
             "identifiability": ident,
             "scales": {
                 "x_rms": scales.x_rms,
@@ -582,155 +1101,8 @@ def diagnose(
             "fit_time": d.fit_time,
         },
     }
+    say(
+        f"verdict {verdict!r}; held-out {heldout!r}: before {before:.4g} %, after {after:.4g} %, "
+        f"floor {floor_h:.3g} % ({d.n_fits} fits, {time.perf_counter() - t_start:.0f} s)"
+    )
     return _jsonable(out)
-
-
-def _spread(values: Sequence[float]) -> float:
-    v = np.asarray(values, float)
-    return float(np.std(v, ddof=1)) if v.size > 1 else 0.0
-
-
-def _refit_jobs(
-    d: _Diagnosis, base_name, base_results, base_lower, base_upper, base_free, rows, scales, stage
-):
-    """Jobs refitting ``base + effect`` for each score-test row and seed, and their bookkeeping."""
-    jobs, meta = [], []
-    for row in rows:
-        effect = row["effect"]
-        spec = effects.EFFECT_SPECS[effect]
-        b = effects.effect_bounds(effect, scales)
-        fixed_vals = {p: b[p][0] for p in spec.fixed}
-        for k, res in enumerate(base_results):
-            name, names, vec = whichmod.augmented_vector(base_name, res.best, effect, fixed_vals)
-            # by name: the canonical order may put the new effect's parameters between the base's
-            lo = dict(zip(res.param_names, base_lower, strict=True))
-            hi = dict(zip(res.param_names, base_upper, strict=True))
-            fr = dict(zip(res.param_names, np.asarray(base_free, bool), strict=True))
-            val = dict(zip(names, vec, strict=True))
-            for p in spec.params:
-                # a fixed constant's "box" is a point; widen it so the bounds check passes (not searched)
-                lo[p], hi[p] = (val[p] - 1.0, val[p] + 1.0) if p in spec.fixed else b[p]
-                fr[p] = p not in spec.fixed
-            lower = np.array([lo[p] for p in names], float)
-            upper = np.array([hi[p] for p in names], float)
-            free = np.array([fr[p] for p in names], bool)
-            key = d.key(stage, name, f"s{k}")
-            init = whichmod.refit_init(
-                res.population,
-                res.param_names,
-                base_free,
-                names,
-                vec,
-                free,
-                lower,
-                upper,
-                effect,
-                row,
-                d.rng(key),
-            )
-            jobs.append(
-                d.job(key, name, names, lower, upper, free, vec, d.train, d.cfg["refit_generations"], init)
-            )
-            meta.append((effect, k, jobs[-1]))
-    return jobs, meta
-
-
-def _rescue(d, rnd, base_name, base_results, lower, upper, free, rows, meta, results, scales, stage, floor):
-    """When no top-``k`` candidate is accepted but the gap is real, refit the rest and judge all.
-
-    The score test is a local screen: an effect whose derivative at zero the nominal's own
-    parameters can mimic (a linear spring beside a Bouc-Wen element with ``alpha + beta = 0``)
-    scores near zero yet closes the gap at a finite size. So ``unknown`` is only said after every
-    candidate has been refitted.
-    """
-    g = d.cfg["gap_factor"]
-    before = rnd["before"]
-    floor = rnd["floor"]
-    if rnd["accepted"] is not None or len(rows) <= len(rnd["refitted"]):
-        return rnd
-    if not before > max(g * floor, floor + 1e-3):
-        return rnd
-    jobs, meta2 = _refit_jobs(
-        d, base_name, base_results, lower, upper, free, rows[len(rnd["refitted"]) :], scales, stage
-    )
-    res2 = d.run(jobs)
-    out = _judge(d, rows, [*meta, *meta2], [*results, *res2], before, floor, rnd["spread"], rnd["min_gain"])
-    out["rescued"] = True
-    return out
-
-
-def _step_change(d: _Diagnosis, res: FitResult) -> float:
-    """Eq. 8 change (percent) of a fit's held-out prediction from 1 to 2 RK4 substeps."""
-    ((_, u, _y),) = experiment_arrays(d.ds, d.heldout)
-    sim = get_model(res.model).simulate
-    hold = d.cfg["hold"]
-    s = d.cfg["substeps"]
-    p1 = sim(res.best, u, d.dt, substeps=s, hold=hold)
-    p2 = sim(res.best, u, d.dt, substeps=2 * s, hold=hold)
-    return float(100.0 * np.mean((p1 - p2) ** 2) / np.var(p2))
-
-
-def _floor_from(d: _Diagnosis, res: FitResult, label: str | None = None) -> float:
-    """Noise floor of an experiment (default the held-out one) read from a fit's residual (an
-    upper bound, like the baseline's)."""
-    ((_, u, y),) = experiment_arrays(d.ds, label or d.heldout)
-    pred = get_model(res.model).simulate(res.best, u, d.dt, substeps=d.cfg["substeps"], hold=d.cfg["hold"])
-    if not np.all(np.isfinite(pred)):
-        return float("inf")
-    return gapmod.noise_floor(y, y - pred, d.fs)["floor"]
-
-
-def _judge(d: _Diagnosis, rows, meta, results, before, floor, spread, min_gain) -> dict:
-    """Pick and judge the refitted candidates of one round on the held-out experiment.
-
-    The held-out floor is first tightened with the best candidate's residual: every estimate is an
-    upper bound (signal or misfit reaching the noise band adds to it), and a model closer to the
-    data leaves less misfit there, which matters for an acceleration output whose misfit is
-    broadband.
-    """
-    heldout = d.heldout
-    by_effect: dict[str, list[FitResult]] = {}
-    job_of: dict[str, FitJob] = {}
-    for (effect, _k, job), res in zip(meta, results, strict=True):
-        by_effect.setdefault(effect, []).append(res)
-        job_of[effect] = job
-    chosen = {e: _pick(rs) for e, rs in by_effect.items()}
-    held = {e: r.mse[heldout] for e, r in chosen.items()}
-    best_effect = min(held, key=held.get) if held else None
-    ok, margin = (False, 0.0)
-    floor_in = floor
-    if best_effect is not None:
-        floor = min(floor, _floor_from(d, chosen[best_effect]))
-        ok, margin = whichmod.accept(before, held[best_effect], floor, spread, min_gain=min_gain)
-    rnd = {
-        "ranking": [
-            {
-                "effect": r["effect"],
-                "score": r["score"],
-                "p_value": r["p_value"],
-                "grid_point": r["grid_point"],
-            }
-            for r in rows
-        ],
-        "refitted": list(by_effect),
-        "rescued": False,
-        "before": before,
-        "spread": spread,
-        "margin": margin,
-        "min_gain": min_gain,
-        "floor": floor,
-        "floor_before_round": floor_in,
-        "heldout": held,
-        "heldout_per_seed": {e: [r.mse[heldout] for r in rs] for e, rs in by_effect.items()},
-        "train_cost": {e: r.best_cost for e, r in chosen.items()},
-        "params": {e: dict(zip(r.param_names, r.best, strict=True)) for e, r in chosen.items()},
-        "accepted": best_effect if ok else None,
-        "result": chosen.get(best_effect) if ok else None,
-        "per_seed": by_effect.get(best_effect) if ok else None,
-    }
-    # the accepted model's free mask and box, for the next round
-    job = job_of.get(best_effect) if ok else None
-    rnd["free"], rnd["lower"], rnd["upper"] = (
-        (job.free, job.lower, job.upper) if job is not None else (None, None, None)
-    )
-    return rnd

@@ -24,6 +24,7 @@ from pipeline.data import experiment_arrays
 from pipeline.de import check_settings
 from pipeline.models import get_model
 from pipeline.objective import check_bounds
+from pipeline.polish import polish_accepted
 from pipeline.runner import RunSpec, run_one
 from pipeline.settings import DataConfig, DEConfig
 
@@ -54,6 +55,8 @@ class FitJob:
     init : optional (pop_size, n_free) starting population over the free parameters.
     substeps : RK4 steps per sample.
     hold : input hold between samples, ``"zoh"`` or ``"linear"`` (:mod:`pipeline.models.base`).
+    polish : refine DE's best by bounded least squares on the same cost (:mod:`pipeline.polish`);
+        the result is the refined vector where that lowered the cost.
     """
 
     key: str
@@ -73,6 +76,7 @@ class FitJob:
     init: np.ndarray | None = None
     substeps: int = 1
     hold: str = "zoh"
+    polish: bool = False
 
     def __post_init__(self) -> None:
         n = len(self.param_names)
@@ -112,8 +116,10 @@ class FitResult:
     Attributes
     ----------
     key, model, param_names, experiments : copied from the job.
-    best : (P,) full parameter vector of the best member (fixed entries filled in).
+    best : (P,) full parameter vector of the final estimate (fixed entries filled in): DE's best
+        member, or its refinement where the job asked for one and it lowered the cost.
     best_cost : its summed cost (eq. 8 percent summed over the job's experiments, plus penalty).
+    de_cost : the cost of DE's own best member (equal to ``best_cost`` unless refined).
     population : (S, P) final population as full vectors; ``costs`` (S,) their costs.
     history : (G+1,) best cost per generation.
     n_evals : cost evaluations (members).
@@ -133,6 +139,7 @@ class FitResult:
     n_evals: int
     wall_time: float
     mse: dict[str, float] = field(default_factory=dict)
+    de_cost: float = float("nan")
 
 
 #: runs a batch of independent jobs and returns their results in the same order
@@ -176,7 +183,12 @@ def run_spec(
         free=tuple(bool(f) for f in job.free),
         data=replace(data, substeps=job.substeps, input_hold=job.hold),
         de=DEConfig(
-            pop_size=job.pop_size, generations=job.generations, F=job.F, CR=job.CR, strategy=job.strategy
+            pop_size=job.pop_size,
+            generations=job.generations,
+            F=job.F,
+            CR=job.CR,
+            strategy=job.strategy,
+            polish=job.polish,
         ),
         root_seed=root_seed,
         noise_kind="measured",
@@ -192,13 +204,19 @@ def result_from_run(run: xr.Dataset, job: FitJob) -> FitResult:
     ``param``, ``member`` and ``generation`` axes may be padded beyond the job's."""
     run = run.sel(param=list(job.param_names))
     history = np.asarray(run.best_cost.values[: job.generations + 1], dtype=float)
+    best = np.asarray(run.best_params.values[job.generations], dtype=float)
+    cost = float(history[-1])
+    if "polish_cost" in run and polish_accepted(cost, float(run.polish_cost)):
+        # the runner's final estimate (its mse describes this vector)
+        best, cost = np.asarray(run.polish_params.values, dtype=float), float(run.polish_cost)
     return FitResult(
         key=job.key,
         model=job.model,
         param_names=tuple(job.param_names),
         experiments=job.experiments,
-        best=np.asarray(run.best_params.values[job.generations], dtype=float),
-        best_cost=float(history[-1]),
+        best=best,
+        best_cost=cost,
+        de_cost=float(history[-1]),
         population=np.asarray(run.final_population.values[: job.pop_size], dtype=float),
         costs=np.asarray(run.final_costs.values[: job.pop_size], dtype=float),
         history=history,

@@ -177,6 +177,8 @@ def write_report(
         written["matrix"] = figure_matrix(where["mse_matrix"], figs / "mse_matrix.png")
     g = diagnosis["gap"]
     pre = diagnosis.get("preconditions", {})
+    chosen = diagnosis.get("chosen_by", {})
+    strength = diagnosis.get("strength", {})
     lines = [
         f"# {title or 'Sim-to-real gap diagnosis'}",
         "",
@@ -187,37 +189,96 @@ def write_report(
             f" (accepted in order: {', '.join(diagnosis['effects'])})"
             if len(diagnosis.get("effects", [])) > 1
             else ""
+        )
+        + (
+            f", strength {_fmt(strength.get('share_of_training_gap'), 3)} of the training gap "
+            f"(spread over seeds {_fmt(strength.get('spread_over_seeds'), 2)})"
+            if strength.get("share_of_training_gap") is not None
+            else ""
         ),
         "",
-        "| held-out MSE (%) | before | after | noise floor | shrink |",
-        "|---|---|---|---|---|",
+        f"What it means and what to try next: {diagnosis.get('verdict_help', '')}",
+        "",
+    ]
+    if chosen:
+        vals = chosen.get("values", {})
+        lines += [
+            f"How the effect was chosen ({chosen.get('on')}, experiments "
+            f"{', '.join(chosen['training_experiments'])}): {chosen['criterion']}. Floor of the criterion "
+            f"{_fmt(chosen.get('floor'), 3)} %, reference (`{chosen['reference']['model']}` continued with "
+            f"the same budget) {_fmt(chosen['reference']['value'])} %, gap significant: "
+            f"{chosen.get('significant')}, margin to beat {_fmt(chosen.get('margin'), 3)} %.",
+            "",
+            "| candidate | criterion (%) |",
+            "|---|---|",
+            *[f"| {e} | {_fmt(v) if v is not None else 'diverged'} |" for e, v in vals.items()],
+            "",
+        ]
+    lines += [
+        "The held-out experiment was used once, after every choice, to report the gap:",
+        "",
+        "| held-out MSE (%) | before | after | noise floor | shrink | shrink over seeds |",
+        "|---|---|---|---|---|---|",
         f"| {diagnosis['heldout']} | {_fmt(g['before'])} | {_fmt(g['after'])} | {_fmt(g['floor'])} "
-        f"| {_fmt(g['shrink'], 3)} |",
+        f"| {_fmt(g['shrink'], 3)} | "
+        + (", ".join(_fmt(v, 3) for v in g.get("shrink_per_seed", [])) or "-")
+        + " |",
         "",
         "shrink = (before - after) / (before - floor). The floor is the white-noise level read from the "
         "high-frequency end of the spectrum (pipeline.diagnose.gap).",
         "",
         "## Which effect: score tests and refits",
         "",
-        "| effect | score | p-value | held-out MSE after refit (%) |",
-        "|---|---|---|---|",
+        "| effect | score | p-value | criterion (%) | held-out MSE after refit (%) | status |",
+        "|---|---|---|---|---|---|",
     ]
     for row in diagnosis["ranking"]:
+        status = row.get("status", "refitted")
+        held = (
+            "diverged"
+            if status == "diverged"
+            else (_fmt(row["heldout_mse"]) if status == "refitted" else "-")
+        )
+        crit = row.get("criterion")
+        crit_text = "-" if status == "not refitted" else ("diverged" if crit is None else _fmt(crit))
         lines.append(
             f"| {row['effect']} | {_fmt(row['score'], 3)} | {_fmt(row['p_value'], 3)} "
-            f"| {_fmt(row['heldout_mse'])} |"
+            f"| {crit_text} | {held} | {status} |"
         )
     lines += [
         "",
         "Score: share of the baseline residual a small amount of the effect explains beyond re-tuning the "
-        "nominal parameters (Lagrange-multiplier test). n/a in the last column: not refitted (or diverged).",
+        "nominal parameters (Lagrange-multiplier test). Criterion: the training-only figure the choice was "
+        "made on; `diverged`: the refit (or one of its cross-validation refits) does not integrate.",
         "",
     ]
     for i, rnd in enumerate(diagnosis.get("rounds", []), start=1):
+        j = rnd["judge"]
+        abl = rnd.get("ablation")
         lines.append(
-            f"Round {i}: before {_fmt(rnd['before'])} %, seed spread {_fmt(rnd['spread'], 3)} %, "
-            f"margin to beat {_fmt(rnd['margin'], 3)} %, accepted: `{rnd['accepted']}`."
+            f"Round {i}: reference {_fmt(j['reference'])} %, "
+            f"robust seed spread {_fmt(j['reference_spread'], 3)} %, "
+            f"best `{j['best']}` at gain {_fmt(j['gain'], 3)} % against a margin of {_fmt(j['margin'], 3)} %"
+            + (
+                f"; ablation (same start, effect off) {_fmt(abl['criterion_best_seed'])} %, "
+                f"{'refuted' if abl['refuted'] else 'reaches the gain: not credited'}"
+                if abl
+                else ""
+            )
+            + f"; accepted: `{rnd['accepted']}`."
         )
+    fits = diagnosis.get("fits", {})
+    if fits:
+        lines += [
+            "",
+            "| fit | model | converged (seeds agreeing) | extensions | substeps | status |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, f in fits.items():
+            lines.append(
+                f"| {name} | {f['model']} | {f['converged']} ({len(f['agreeing_seeds'])}) "
+                f"| {f['extensions']} | {f['substeps']} | {f['status']} |"
+            )
     if diagnosis.get("refit"):
         params = ", ".join(f"{k} = {_fmt(v)}" for k, v in diagnosis["refit"]["params"].items())
         lines += ["", f"Refitted `{diagnosis['refit']['model']}`: {params}."]

@@ -22,7 +22,7 @@ so the sample count is deflated to :math:`N_{eff} = N (1 - \\rho_1) / (1 + \\rho
 variance inflation, :math:`\\rho_1` the lag-one autocorrelation of :math:`\\tilde r`), which still
 overstates significance for strongly coloured residuals: rank by the score, read the p-value
 as a screen. Effects with shape parameters (``second_mode``, ``hysteresis``) are tested at each
-point of :func:`pipeline.models.effects.score_grid`; the best point is kept and its p-value
+point of :func:`pipeline.models.priors.score_grid`; the best point is kept and its p-value
 multiplied by the number of points (Bonferroni). Sensitivities are central differences (step
 ``1e-3`` of the switch's upper bound, a linear regime for every effect here).
 
@@ -43,6 +43,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from pipeline.diagnose import priors
 from pipeline.models import effects, get_model
 
 #: relative finite-difference step of the model's own parameters
@@ -90,7 +91,7 @@ def score_tests(
     candidates: Sequence[str],
     records: Sequence[tuple[str, np.ndarray, np.ndarray]],
     dt: float,
-    scales: effects.Scales,
+    scales: priors.Scales,
     *,
     substeps: int = 1,
     hold: str = "zoh",
@@ -150,9 +151,9 @@ def score_tests(
     out_rows = []
     for effect in candidates:
         spec = effects.EFFECT_SPECS[effect]
-        bounds = effects.effect_bounds(effect, scales)
+        bounds = priors.effect_bounds(effect, scales)
         delta = SWITCH_STEP * max(abs(bounds[spec.switch][1]), abs(bounds[spec.switch][0]))
-        grid = effects.score_grid(effect, scales)
+        grid = priors.score_grid(effect, scales)
         members, _names = [], None
         for point in grid:
             for sign in (1.0, -1.0):

@@ -40,8 +40,8 @@ Effects (:data:`EFFECTS`; the switch parameter first)
     slope ``1/v_eps`` at zero but compiles to vector instructions (a ``tanh`` call does not, here,
     without SVML), which keeps the kernel SIMD. ``v_eps`` is a fixed smoothing constant, not a
     fitted parameter: the diagnosis sets it to 10 % of the smallest experiment's RMS velocity of
-    the baseline fit (:func:`effect_bounds`); smaller values make RK4 at one substep unstable
-    near ``v = 0`` (the smoothed friction acts as a damper ``Fc / v_eps`` there).
+    the baseline fit (:func:`pipeline.diagnose.priors.effect_bounds`); smaller values make RK4 at
+    one substep unstable near ``v = 0`` (the smoothed friction acts as a damper ``Fc / v_eps`` there).
 ``cubic_stiffness``        ``k3 x^3``.
 ``quadratic_stiffness``    ``k2 x^2`` (not ``k2 x |x|``): an asymmetric spring, stiffer on one
     side (a contact, a preload, a bent guide). Chosen because ``x |x|`` is odd like ``x^3`` and
@@ -127,7 +127,7 @@ class Effect:
     off : the superset value of each parameter when the effect is absent (switch 0; the others
         any harmless value: with the switch at zero they change nothing).
     shape : parameters that set the effect's shape (nuisance parameters: free in a refit,
-        gridded in the score test, see :func:`score_grid`).
+        gridded in the score test, see :func:`pipeline.diagnose.priors.score_grid`).
     fixed : constants set from the data and never fitted (``v_eps``).
     """
 
@@ -679,36 +679,7 @@ def superset_simulate(
 
 
 # --------------------------------------------------------------------------------------------------
-# data-scaled bounds and score-test grids
-
-
-@dataclass(frozen=True)
-class Scales:
-    """Scales of the motion that set effect bounds (from the baseline fit's simulated states).
-
-    Attributes
-    ----------
-    x_rms : largest RMS displacement over the experiments.
-    v_rms : largest RMS velocity.
-    v_rms_min : smallest RMS velocity (the smoothing of friction must be small for every record).
-    travel : largest travelled distance ``int |v| dt`` over a whole record.
-    k_ref : the nominal's elastic stiffness (``k``, ``A`` or ``P2``; per unit mass for the valve).
-    m_ref : its mass (1 for the valve).
-    dt : sample interval.
-    """
-
-    x_rms: float
-    v_rms: float
-    v_rms_min: float
-    travel: float
-    k_ref: float
-    m_ref: float
-    dt: float
-
-    @property
-    def omega(self) -> float:
-        """First natural frequency sqrt(k_ref / m_ref), rad/s."""
-        return float(np.sqrt(abs(self.k_ref) / self.m_ref))
+# the nominal's elastic scale (the priors of pipeline/diagnose/priors.py are built on it)
 
 
 def nominal_stiffness(nominal: str, params: np.ndarray) -> tuple[float, float]:
@@ -719,73 +690,3 @@ def nominal_stiffness(nominal: str, params: np.ndarray) -> tuple[float, float]:
     if nominal == "boucwen":
         return float(p["A"]), float(p["m"])
     return float(p["P2"]), 1.0
-
-
-def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]:
-    """Search bounds of an effect's parameters from the data scale; fixed constants as (v, v).
-
-    The rule (``X`` = ``x_rms``, ``V`` = ``v_rms``, ``k`` = ``k_ref``, ``m`` = ``m_ref``): every
-    force-like term may reach the nominal's elastic force at one RMS displacement, ``k X``, at
-    the motion's RMS scale, with either sign, so that zero (off) lies inside the box:
-
-    - ``Fc`` in ``+-k X``;  ``c2`` in ``+-k X / V^2``;  ``k`` (linear_stiffness) and ``A_h`` in
-      ``+-k``;  ``k3`` in ``[-0.1, 1] k / X^2`` and ``k2`` in ``+-0.3 k / X``: a softening spring
-      loses its restoring force (and the response escapes) at ``sqrt(k / |k3|)`` or ``k / |k2|``,
-      about 3 X at these limits, so the boxes stop where most members would diverge;
-    - ``kd`` in ``+-0.9 / travel`` (at most 90 % of the stiffness lost, or gained, by the end of
-      the longest travel);  ``tau`` in ``+-10 dt``;  ``dn`` in ``[-1, 2]`` (n from 1 to 4);
-    - ``mu2`` in ``[-0.1, 0.5]``, ``w2`` in ``[0.2, 5] omega`` capped at 60 % of the Nyquist
-      frequency in rad/s (RK4 stays stable), ``zeta2`` in ``[0.005, 0.3]``;
-    - ``gamma_h`` in ``[0.05, 50] / X^2`` and ``delta_h`` in ``+-50 / X^2`` (yield displacements
-      from about X / 7 to 4.5 X);
-    - ``v_eps`` fixed at ``0.1 v_rms_min``.
-    """
-    X, V, k, m = scales.x_rms, scales.v_rms, abs(scales.k_ref), scales.m_ref
-    nyq = 0.6 * np.pi / scales.dt
-    w = scales.omega
-    table: dict[str, dict[str, tuple[float, float]]] = {
-        "coulomb_friction": {"Fc": (-k * X, k * X), "v_eps": (0.1 * scales.v_rms_min,) * 2},
-        "cubic_stiffness": {"k3": (-0.1 * k / X**2, k / X**2)},
-        "quadratic_stiffness": {"k2": (-0.3 * k / X, 0.3 * k / X)},
-        "quadratic_damping": {"c2": (-k * X / V**2, k * X / V**2)},
-        "bw_exponent": {"dn": (-1.0, 2.0)},
-        "linear_stiffness": {"k": (-k, k)},
-        "stiffness_degradation": {"kd": (-0.9 / scales.travel, 0.9 / scales.travel)},
-        "sensor_delay": {"tau": (-10.0 * scales.dt, 10.0 * scales.dt)},
-        "second_mode": {"mu2": (-0.1, 0.5), "w2": (0.2 * w, min(5.0 * w, nyq)), "zeta2": (0.005, 0.3)},
-        "hysteresis": {
-            "A_h": (-k, k),
-            "gamma_h": (0.05 / X**2, 50.0 / X**2),
-            "delta_h": (-50.0 / X**2, 50.0 / X**2),
-        },
-    }
-    del m  # the mass enters through k_ref and omega only
-    return table[effect]
-
-
-def score_grid(effect: str, scales: Scales) -> list[dict[str, float]]:
-    """Values of the shape (nuisance) parameters at which the score test is evaluated.
-
-    With the switch at zero the shape parameters are not identified (Davies' problem), so the
-    test is run at each grid point and the largest statistic kept, its p-value multiplied by
-    the grid size (Bonferroni).
-
-    - ``second_mode``: ``w2`` on 48 log-spaced points over its bounds (0.2 to 5 times the first
-      natural frequency, 7 % apart: a lightly damped mode is only seen by a test frequency within
-      about its half-power bandwidth, so a coarse grid misses it) and ``zeta2`` at 0.02 and 0.08.
-    - ``hysteresis``: yield displacement ``x_y`` at 0.3, 0.6, 1, 1.7 and 3 RMS displacements, with
-      ``gamma_h + delta_h = 1 / x_y^2`` split evenly or 80/20 (fuller or thinner loops).
-    - every other effect: one point (its fixed constants only).
-    """
-    b = effect_bounds(effect, scales)
-    fixed = {p: b[p][0] for p in EFFECT_SPECS[effect].fixed}
-    if effect == "second_mode":
-        lo, hi = b["w2"]
-        return [{"w2": float(w), "zeta2": z} for z in (0.02, 0.08) for w in np.geomspace(lo, hi, 48)]
-    if effect == "hysteresis":
-        return [
-            {"gamma_h": g / (r * scales.x_rms) ** 2, "delta_h": (1.0 - g) / (r * scales.x_rms) ** 2}
-            for r in (0.3, 0.6, 1.0, 1.7, 3.0)
-            for g in (0.5, 0.8)
-        ]
-    return [fixed]

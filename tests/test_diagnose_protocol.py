@@ -1,0 +1,213 @@
+"""The diagnosis's protocol: held-out isolation, converged seeds, stable steps, graded verdicts."""
+
+import numpy as np
+import pytest
+
+from pipeline.data import make_dataset
+from pipeline.diagnose import core, diagnose, fit_local
+from pipeline.diagnose.fitting import FitJob, FitResult
+from tests.test_diagnose import SMALL, linear_dataset
+
+CUBIC = {"k3": 0.25 * 6680 / 1.2e-3**2}
+
+
+def _recording(fit):
+    """A FitFn that records every job it runs and its result, in order."""
+    seen = []
+
+    def run(jobs):
+        out = fit(jobs)
+        seen.extend(zip(jobs, out, strict=True))
+        return out
+
+    return run, seen
+
+
+def _perturbed_heldout(ds, label="high"):
+    """The same dataset with the held-out output changed beyond recognition (offset, tone, noise)."""
+    out = ds.copy(deep=True)
+    i = list(out.experiment.values).index(label)
+    y = out["output"].values[i]
+    rng = np.random.default_rng(99)
+    t = np.arange(y.size)
+    out["output"].values[i] = 3.0 * y + 5.0 * np.std(y) * (np.sin(0.05 * t) + rng.standard_normal(y.size))
+    return out
+
+
+def test_changing_the_heldout_output_changes_no_fit_and_no_choice():
+    ds = linear_dataset("cubic_stiffness", CUBIC)
+    other = _perturbed_heldout(ds)
+    fit_a, seen_a = _recording(fit_local(ds))
+    fit_b, seen_b = _recording(fit_local(other))
+    a = diagnose(ds, "linear", "high", fit=fit_a, **SMALL)
+    b = diagnose(other, "linear", "high", fit=fit_b, **SMALL)
+    # the very same fits, in the same order, to the same parameters and training costs
+    assert [j.key for j, _ in seen_a] == [j.key for j, _ in seen_b]
+    for (ja, ra), (_jb, rb) in zip(seen_a, seen_b, strict=True):
+        np.testing.assert_array_equal(ra.best, rb.best, err_msg=ja.key)
+        assert ra.best_cost == rb.best_cost
+        assert ra.mse["low"] == rb.mse["low"] and ra.mse["mid"] == rb.mse["mid"]
+    # the same choice, on the same training figures
+    assert a["effect"] == b["effect"] == "cubic_stiffness"
+    assert a["chosen_by"] == b["chosen_by"]
+    assert a["chosen_by"]["on"] == "training data only"
+    assert a["refit"]["params"] == b["refit"]["params"]
+    assert a["baseline"]["params"] == b["baseline"]["params"]
+    assert (
+        a["fits"]["round1/cubic_stiffness"]["criterion"] == b["fits"]["round1/cubic_stiffness"]["criterion"]
+    )
+    # only the held-out report moves
+    assert a["gap"]["before"] != b["gap"]["before"]
+    assert a["gap"]["after"] != b["gap"]["after"]
+    assert b["gap"]["after"] > 100 * a["gap"]["after"]
+
+
+def test_the_choice_is_recorded_with_its_criterion_values():
+    ds = linear_dataset("cubic_stiffness", CUBIC)
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    ch = dg["chosen_by"]
+    assert ch["training_experiments"] == ["low", "mid"]
+    assert ch["folds"] == [{"validate": "low", "fit_on": ["mid"]}, {"validate": "mid", "fit_on": ["low"]}]
+    assert (
+        ch["best"]
+        == "cubic_stiffness"
+        == min((e for e, v in ch["values"].items() if v is not None), key=lambda e: ch["values"][e])
+    )
+    # the criterion of the chosen candidate is the sum of its fold fits' validation MSEs
+    rec = dg["fits"]["round1/cubic_stiffness"]
+    k = int(np.argmin(rec["train_cost"]))
+    assert ch["values"]["cubic_stiffness"] == pytest.approx(rec["criterion"][k])
+    # the strength is the share of the reference's gap above the criterion floor
+    share = (ch["reference"]["value"] - ch["values"]["cubic_stiffness"]) / (
+        ch["reference"]["value"] - ch["floor"]
+    )
+    assert dg["strength"]["share_of_training_gap"] == pytest.approx(share)
+    assert share > 0.9
+    assert dg["rounds"][0]["ablation"]["refuted"] is True
+    assert dg["fits"]["baseline"]["converged"] is True
+    assert dg["verdict_help"] == core.VERDICT_HELP["effect"]
+
+
+# --------------------------------------------------------------------------------------------------
+# pieces
+
+
+def test_robust_spread_ignores_one_stuck_seed():
+    assert core.robust_spread([1.0, 2.0, 3.0, 100.0]) == pytest.approx(1.4826 * 1.0)
+    assert core.robust_spread([5.0]) == 0.0
+    assert core.robust_spread([2.0, np.inf, 4.0]) == pytest.approx(1.4826 * 1.0)
+
+
+def test_credited_needs_the_ablation_to_stay_above_the_candidate():
+    assert core.credited(candidate=0.1, ablation=5.0, margin=1.0)
+    assert not core.credited(candidate=0.1, ablation=0.9, margin=1.0)
+
+
+def _fake_result(job: FitJob, cost: float) -> FitResult:
+    pop = np.tile(job.fixed, (job.pop_size, 1))
+    return FitResult(
+        key=job.key,
+        model=job.model,
+        param_names=job.param_names,
+        experiments=job.experiments,
+        best=job.fixed.copy(),
+        best_cost=cost,
+        population=pop,
+        costs=np.full(job.pop_size, cost),
+        history=np.array([cost]),
+        n_evals=1,
+        wall_time=0.0,
+        mse={},
+    )
+
+
+def _bare_diagnosis(fit, **overrides):
+    ds = linear_dataset(None, None, n=300)
+    settings = dict(
+        key_prefix="",
+        seed=0,
+        pop_size=6,
+        F=0.5,
+        CR=0.9,
+        strategy="rand1bin",
+        hold="zoh",
+        polish=False,
+        agree_rtol=1e-3,
+        max_extensions=2,
+        step_tol=0.1,
+        max_substeps=8,
+    )
+    settings.update(overrides)
+    return core._Diagnosis(ds, "linear", "high", fit, settings, lambda msg: None)
+
+
+def test_converge_extends_disagreeing_seeds_until_they_agree_or_stall():
+    # seed 0 is at 1.0; seed 1 improves to 1.0 on its first extension; seed 2 never moves (stalls)
+    costs = {"g/s0": 1.0, "g/s1": 3.0, "g/s1/x1": 1.0, "g/s2": 4.0, "g/s2/x1": 4.0}
+
+    def fit(jobs):
+        return [_fake_result(j, costs[j.key]) for j in jobs]
+
+    fit_rec, seen = _recording(fit)
+    d = _bare_diagnosis(fit_rec)
+    spec = core._Spec(
+        "linear",
+        ("m", "c", "k"),
+        np.array([0.1, 2, 668]),
+        np.array([10, 200, 66800]),
+        np.ones(3, bool),
+        np.array([1.0, 20.0, 6680.0]),
+    )
+    jobs = [d.job(f"g/s{k}", spec, d.train, 5, None, 1) for k in range(3)]
+    grp = core._converge(d, {"g": (spec, jobs)}, 1)["g"]
+    assert [j.key for j, _ in seen] == ["g/s0", "g/s1", "g/s2", "g/s1/x1", "g/s2/x1"]
+    assert grp.agreeing == [0, 1] and not grp.converged and grp.extensions == 1
+    assert [r.best_cost for r in grp.seeds] == [1.0, 1.0, 4.0]
+    # the continuation starts from the seed's own population, not a fresh one
+    assert seen[3][0].init is not None and seen[3][0].init.shape == (6, 3)
+
+
+def test_step_check_flags_an_unstable_integration_on_the_heldout_input():
+    d = _bare_diagnosis(None)
+    spec = core._Spec("linear", ("m", "c", "k"), np.zeros(3), np.ones(3) * 1e9, np.ones(3, bool), np.zeros(3))
+    stiff = np.array([1.0, 20.0, 6680.0])
+    ok = core._Group(
+        "g", spec, [_fake_result(d.job("a", replace_fixed(spec, stiff), d.train, 1, None, 1), 1.0)], 1
+    )
+    assert core._check_step(d, ok)
+    assert ok.step["change"]["high"] < d.step_tol
+    # k large enough that one RK4 step per sample is beyond the stability limit (h omega > 2.8)
+    wild = np.array([1.0, 20.0, (3.0 / d.dt) ** 2])
+    bad = core._Group(
+        "g", spec, [_fake_result(d.job("b", replace_fixed(spec, wild), d.train, 1, None, 1), 1.0)], 1
+    )
+    assert not core._check_step(d, bad)
+    assert bad.step["change"]["high"] > 1e3  # diverging (inf once past the guard)
+    bad.substeps = 2  # h omega = 1.5: stable, though not yet accurate
+    core._check_step(d, bad)
+    assert np.isfinite(bad.step["change"]["high"]) and bad.step["substeps"] == [2, 4]
+
+
+def replace_fixed(spec, vec):
+    return core._Spec(spec.name, spec.names, spec.lower, spec.upper, spec.free, np.asarray(vec, float))
+
+
+def test_no_gap_on_training_data_says_none_with_its_meaning():
+    ds = linear_dataset(None, None, seed=1)
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    assert dg["effect"] == "none"
+    assert dg["chosen_by"]["significant"] is False
+    assert dg["verdict_help"] == core.VERDICT_HELP["none"]
+    assert dg["strength"]["share_of_training_gap"] is None
+
+
+def test_refuses_an_empty_candidate_list():
+    ds = make_dataset(
+        {"a": np.ones(50), "b": np.ones(50)},
+        {"a": np.ones(50), "b": np.ones(50)},
+        250.0,
+        "force",
+        "displacement",
+    )
+    with pytest.raises(ValueError, match="candidates is empty"):
+        diagnose(ds, "linear", "b", fit=fit_local(ds), candidates=[])
