@@ -103,7 +103,7 @@ whole search range and 7 of the 20 estimates sit on its upper edge (-0.15), so t
 bound no longer describes beta there.
 """
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -137,7 +137,7 @@ def _free_indices(free: np.ndarray | Sequence | None, n_params: int) -> np.ndarr
 
 
 def sensitivity_matrix(
-    model: Model | str,
+    model: Model | str | Callable[..., np.ndarray],
     params: np.ndarray,
     u: np.ndarray,
     dt: float,
@@ -145,6 +145,8 @@ def sensitivity_matrix(
     substeps: int = 1,
     rel_step: float = REL_STEP,
     free: np.ndarray | Sequence | None = None,
+    steps: np.ndarray | Sequence[float] | None = None,
+    hold: str | None = None,
 ) -> np.ndarray:
     """Output sensitivities :math:`S_{ij} = \\partial \\hat y_i / \\partial \\theta_j` by central differences.
 
@@ -166,36 +168,55 @@ def sensitivity_matrix(
     1e-3): there the interval reaches the kinks, which smoothing ``|v|`` removes. Larger steps,
     and Richardson extrapolation, are therefore only sound for smooth models.
 
-    All :math:`2P` perturbed vectors are simulated in one population call.
+    All :math:`2P` perturbed vectors are simulated in one population call. This is the one
+    finite-difference sensitivity of the package: the diagnosis's identifiability check and its
+    score tests (:mod:`pipeline.diagnose.gap`, :mod:`pipeline.diagnose.which`) call it too.
 
     Parameters
     ----------
-    model : a :class:`~pipeline.models.base.Model` or its registry name.
+    model : a :class:`~pipeline.models.base.Model`, its registry name, or a population simulator
+        ``simulate(params, u, dt, *, substeps)`` (``hold`` passed on when given).
     params : (P,) point of the derivative, in ``model.param_names`` order.
     u : (N,) input record.
     dt, substeps : sampling interval and RK4 steps per sample, as the fit used.
     rel_step : relative step :math:`\\epsilon_{rel}`.
     free : which parameters to differentiate (boolean mask or indices); all when ``None``.
+    steps : absolute steps :math:`h_j`, one per differentiated parameter, instead of the relative
+        rule (for a derivative at zero of a parameter whose scale the caller knows, such as an
+        effect's switch).
+    hold : input hold (``"zoh"`` or ``"linear"``) passed to the simulator; its default when None.
 
     Returns
     -------
     (N, P_free) sensitivity matrix, columns in the order of ``free``.
     """
-    model = _as_model(model)
     theta = np.asarray(params, dtype=float).reshape(-1)
-    if theta.size != model.n_params:
-        raise ValueError(f"params must have {model.n_params} entries {model.param_names}; got {theta.size}")
+    if isinstance(model, Model | str):
+        model = _as_model(model)
+        if theta.size != model.n_params:
+            raise ValueError(
+                f"params must have {model.n_params} entries {model.param_names}; got {theta.size}"
+            )
+        simulate = model.simulate
+    else:
+        simulate = model
     if not rel_step > 0:
         raise ValueError(f"rel_step must be positive; got {rel_step}")
-    cols = _free_indices(free, model.n_params)
-    h = rel_step * np.where(theta[cols] != 0, np.abs(theta[cols]), 1.0)
+    cols = _free_indices(free, theta.size)
+    if steps is None:
+        h = rel_step * np.where(theta[cols] != 0, np.abs(theta[cols]), 1.0)
+    else:
+        h = np.asarray(steps, dtype=float).reshape(-1)
+        if h.shape != cols.shape or not np.all(h > 0):
+            raise ValueError(f"steps must be {cols.size} positive values; got {h.tolist()}")
     pop = np.repeat(theta[None], 2 * cols.size, axis=0)
     rows = np.arange(cols.size)
     pop[2 * rows, cols] += h
     pop[2 * rows + 1, cols] -= h
     # divide by the step actually taken: theta +- h is rounded to the float grid
     h_taken = (pop[2 * rows, cols] - pop[2 * rows + 1, cols]) / 2.0
-    y = model.simulate(pop, u, dt, substeps=substeps)
+    kw = {} if hold is None else {"hold": hold}
+    y = simulate(pop, u, dt, substeps=substeps, **kw)
     if not np.all(np.isfinite(y)):
         raise ValueError("the simulation diverges next to params; no sensitivity there")
     return ((y[0::2] - y[1::2]) / (2.0 * h_taken[:, None])).T

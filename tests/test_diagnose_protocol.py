@@ -211,3 +211,38 @@ def test_refuses_an_empty_candidate_list():
     )
     with pytest.raises(ValueError, match="candidates is empty"):
         diagnose(ds, "linear", "b", fit=fit_local(ds), candidates=[])
+
+
+def test_one_sensitivity_routine_serves_the_diagnosis():
+    from pipeline import uncertainty
+    from pipeline.diagnose import gap
+    from pipeline.models import get_model
+
+    rng = np.random.default_rng(8)
+    theta = np.array([1.0, 20.0, 6680.0])
+    sim = get_model("linear").simulate
+    recs = []
+    for n, a in ((300, 3.0), (200, 9.0)):
+        u = rng.standard_normal(n) * a
+        recs.append(("e", u, sim(theta, u, 0.004) + 1e-5 * rng.standard_normal(n)))
+    free = np.array([True, False, True])
+    J = gap.sensitivity_matrix(sim, theta, free, recs, 0.004)
+    blocks = [
+        uncertainty.sensitivity_matrix("linear", theta, u, 0.004, free=free)
+        * theta[free]
+        / np.sqrt(y.size * np.var(y))
+        for _, u, y in recs
+    ]
+    np.testing.assert_allclose(J, np.vstack(blocks), rtol=1e-12)
+    # absolute sensitivities with the caller's own step: d y / d k at k, by a 1 % step, agrees to the
+    # step's truncation error
+    J_abs = gap.sensitivity_matrix(
+        sim, theta, [False, False, True], recs[:1], 0.004, relative=False, steps=[66.8]
+    )
+    dk = np.array([0.0, 0.0, 1e-3])
+    ref = (sim(theta + dk, recs[0][1], 0.004) - sim(theta - dk, recs[0][1], 0.004)) / 2e-3
+    w = 1.0 / np.sqrt(recs[0][2].size * np.var(recs[0][2]))
+    err = np.linalg.norm(J_abs[:, 0] - ref * w) / np.linalg.norm(ref * w)
+    assert 1e-5 < err < 5e-3  # the 1 % step's truncation error: the given step is the one taken
+    J_fine = gap.sensitivity_matrix(sim, theta, [False, False, True], recs[:1], 0.004, relative=False)
+    assert np.linalg.norm(J_fine[:, 0] - ref * w) < 1e-5 * np.linalg.norm(ref * w)

@@ -51,7 +51,6 @@ def test_diagnose_stores_every_fit_writes_the_contract_and_resumes(cubic_data, t
     assert np.all(ds.status.values == "done")
     # every stored fit's MSE on each experiment recomputes from its stored parameters and the data
     from pipeline.models import get_model
-
     from pipeline.results import final_estimate
 
     final = final_estimate(ds.isel(run=slice(0, 3)).load())  # the diagnosis polishes every fit

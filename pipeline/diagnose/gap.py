@@ -39,6 +39,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import signal
 
+from pipeline import uncertainty
+
 #: the band (fractions of the Nyquist frequency) the noise level is read from
 NOISE_BAND = (0.6, 0.95)
 
@@ -132,27 +134,29 @@ def sensitivity_matrix(
     records: Sequence[tuple[str, np.ndarray, np.ndarray]],
     dt: float,
     *,
-    rel_step: float = 1e-4,
+    relative: bool = True,
     substeps: int = 1,
+    hold: str | None = None,
+    steps: Sequence[float] | None = None,
 ) -> np.ndarray:
-    """Weighted output sensitivities ``(sum N_e, n_free)`` to relative changes of the free parameters.
+    """Weighted output sensitivities ``(sum N_e, n_free)`` of the free parameters, stacked over
+    the experiments.
 
-    Row block ``e`` is ``d y_e / d ln p`` times ``1 / sqrt(N_e var(y_e))`` (central differences
-    with step ``rel_step |p|``; ``rel_step`` as an absolute step for a parameter at zero).
+    Row block ``e`` is :func:`pipeline.uncertainty.sensitivity_matrix` (the package's one
+    finite-difference sensitivity) on experiment ``e`` times ``1 / sqrt(N_e var(y_e))``, so that
+    the Gram matrix is half the Gauss-Newton Hessian of the summed eq. 8 cost over 100; with
+    ``relative`` each column is scaled by its parameter's value (``d y / d ln p``; 1 for a
+    parameter at zero). ``steps``: absolute finite-difference steps instead of the relative rule.
     """
     params = np.asarray(params, float)
     idx = np.flatnonzero(np.asarray(free, bool))
-    steps = np.where(params[idx] != 0, rel_step * np.abs(params[idx]), rel_step)
-    pop = np.tile(params, (2 * idx.size, 1))
-    for j, (i, h) in enumerate(zip(idx, steps, strict=True)):
-        pop[2 * j, i] += h
-        pop[2 * j + 1, i] -= h
+    scale = np.where(params[idx] != 0, np.abs(params[idx]), 1.0) if relative else np.ones(idx.size)
     blocks = []
     for _, u, y in records:
-        out = simulate(pop, u, dt, substeps=substeps)
-        d = (out[0::2] - out[1::2]) / (2.0 * steps[:, None])
-        scale = np.where(params[idx] != 0, np.abs(params[idx]), 1.0)
-        blocks.append((d * scale[:, None]).T / np.sqrt(y.size * np.var(y)))
+        s = uncertainty.sensitivity_matrix(
+            simulate, params, u, dt, substeps=substeps, free=idx, hold=hold, steps=steps
+        )
+        blocks.append(s * scale[None, :] / np.sqrt(y.size * np.var(y)))
     return np.vstack(blocks)
 
 

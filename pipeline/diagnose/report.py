@@ -127,12 +127,13 @@ def figure_overlay(diagnosis: Mapping, dataset: xr.Dataset, path: Path) -> Path:
     hold = diagnosis.get("settings", {}).get("hold", "zoh")
     base = get_model(diagnosis["nominal_model"])
     p0 = np.array([diagnosis["baseline"]["params"][n] for n in base.param_names])
-    pred0 = base.simulate(p0, u, dt, hold=hold)
+    # each model at the step it was judged at (the diagnosis raises substeps where needed)
+    pred0 = base.simulate(p0, u, dt, hold=hold, substeps=int(diagnosis["baseline"].get("substeps", 1)))
     pred1 = None
     if diagnosis.get("refit"):
         m1 = get_model(diagnosis["refit"]["model"])
         p1 = np.array([diagnosis["refit"]["params"][n] for n in m1.param_names])
-        pred1 = m1.simulate(p1, u, dt, hold=hold)
+        pred1 = m1.simulate(p1, u, dt, hold=hold, substeps=int(diagnosis["refit"].get("substeps", 1)))
     n = min(u.size, int(WINDOW_S * fs))
     t = np.arange(n) * dt
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)

@@ -22,18 +22,20 @@ so the sample count is deflated to :math:`N_{eff} = N (1 - \\rho_1) / (1 + \\rho
 variance inflation, :math:`\\rho_1` the lag-one autocorrelation of :math:`\\tilde r`), which still
 overstates significance for strongly coloured residuals: rank by the score, read the p-value
 as a screen. Effects with shape parameters (``second_mode``, ``hysteresis``) are tested at each
-point of :func:`pipeline.models.priors.score_grid`; the best point is kept and its p-value
-multiplied by the number of points (Bonferroni). Sensitivities are central differences (step
-``1e-3`` of the switch's upper bound, a linear regime for every effect here).
+point of :func:`pipeline.diagnose.priors.score_grid`; the best point is kept and its p-value
+multiplied by the number of points (Bonferroni). Sensitivities are central differences by
+:func:`pipeline.uncertainty.sensitivity_matrix` (via :func:`pipeline.diagnose.gap.sensitivity_matrix`):
+the model's own parameters at its relative step, the switch at ``1e-3`` of its bound (a linear
+regime for every effect here).
 
 The regression also gives the one-step (Gauss-Newton) estimate of the effect and of the change of
 the model's parameters, which seeds the refit population.
 
-Refit and acceptance
---------------------
+Refits
+------
 The best ``top_k`` candidates are refitted by DE on the training experiments, warm-started from
-the current fit's final population of each seed (:func:`refit_init`), and judged on the held-out
-experiment only (:func:`accept`).
+the current fit's final population of each seed (:func:`refit_init`); :mod:`pipeline.diagnose.core`
+chooses and judges them on a training-only criterion.
 """
 
 from __future__ import annotations
@@ -43,11 +45,10 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from pipeline.diagnose import gap as gapmod
 from pipeline.diagnose import priors
 from pipeline.models import effects, get_model
 
-#: relative finite-difference step of the model's own parameters
-REL_STEP = 1e-4
 #: finite-difference step of an effect's switch, as a fraction of its upper bound
 SWITCH_STEP = 1e-3
 
@@ -119,19 +120,15 @@ def score_tests(
     free_idx = np.flatnonzero(np.asarray(base_free, bool))
     weights = [1.0 / np.sqrt(y.size * np.var(y)) for _, _, y in records]
 
-    # residual and the base model's sensitivities, one population per experiment
-    steps = np.where(base_params[free_idx] != 0, REL_STEP * np.abs(base_params[free_idx]), REL_STEP)
-    pop = np.tile(base_params, (1 + 2 * free_idx.size, 1))
-    for j, (i, h) in enumerate(zip(free_idx, steps, strict=True)):
-        pop[1 + 2 * j, i] += h
-        pop[2 + 2 * j, i] -= h
-    res_blocks, jac_blocks = [], []
-    for _, u, y in records:
-        out = simulate_any(base_name, pop, u, dt, substeps=substeps, hold=hold)
-        res_blocks.append(y - out[0])
-        jac_blocks.append((out[1::2] - out[2::2]) / (2.0 * steps[:, None]))
+    # residual and the base model's sensitivities (the package's one finite-difference routine)
+    def sim(name):
+        return lambda p, u, dt, *, substeps=1: simulate_any(name, p, u, dt, substeps=substeps, hold=hold)
+
+    res_blocks = [y - sim(base_name)(base_params, u, dt, substeps=substeps) for _, u, y in records]
     r = _weighted(res_blocks, weights)
-    J = _weighted(jac_blocks, weights).T  # (N, P)
+    J = gapmod.sensitivity_matrix(
+        sim(base_name), base_params, base_free, records, dt, relative=False, substeps=substeps
+    )  # (N, P), weighted
     q, _ = np.linalg.qr(J)
     r_t = r - q @ (q.T @ r)
     rr = float(r_t @ r_t)
@@ -154,19 +151,23 @@ def score_tests(
         bounds = priors.effect_bounds(effect, scales)
         delta = SWITCH_STEP * max(abs(bounds[spec.switch][1]), abs(bounds[spec.switch][0]))
         grid = priors.score_grid(effect, scales)
-        members, _names = [], None
+        G = []
         for point in grid:
-            for sign in (1.0, -1.0):
-                vals = {**point, spec.switch: sign * delta}
-                name, _names, vec = augmented_vector(base_name, base_params, effect, vals)
-                members.append(vec)
-        pop_e = np.array(members)
-        g_blocks = []
-        for _, u, _y in records:
-            o = simulate_any(name, pop_e, u, dt, substeps=substeps, hold=hold)
-            with np.errstate(invalid="ignore"):  # a diverged grid point (inf - inf) is skipped below
-                g_blocks.append((o[0::2] - o[1::2]) / (2.0 * delta))
-        G = _weighted(g_blocks, weights)  # (n_grid, N)
+            name, names, vec = augmented_vector(base_name, base_params, effect, point)
+            try:
+                g = gapmod.sensitivity_matrix(
+                    sim(name),
+                    vec,
+                    [p == spec.switch for p in names],
+                    records,
+                    dt,
+                    relative=False,
+                    substeps=substeps,
+                    steps=[delta],
+                )[:, 0]
+            except ValueError:  # a grid point whose neighbourhood diverges: skipped
+                g = np.full(r.size, np.nan)
+            G.append(g)
         best = None
         for k, point in enumerate(grid):
             g = G[k]
@@ -272,24 +273,3 @@ def refit_init(
     full[0] = vec
     full = np.clip(full, lower, upper)
     return full[:, np.asarray(free, bool)]
-
-
-def accept(
-    before: float,
-    after: float,
-    floor: float,
-    spread: float,
-    *,
-    min_gain: float = 0.2,
-    floor_fraction: float = 0.1,
-    seeds_spread_factor: float = 3.0,
-) -> tuple[bool, float]:
-    """Whether a held-out improvement counts, and the margin it had to beat.
-
-    The improvement ``before - after`` must exceed ``seeds_spread_factor`` times the seed-to-seed
-    spread of the current fit's held-out MSE, ``min_gain`` of the gap above the noise floor, and
-    ``floor_fraction`` of the floor itself (so that at the floor, where the gap estimate is noise,
-    chance improvements from an extra parameter are refused).
-    """
-    margin = max(seeds_spread_factor * spread, min_gain * max(before - floor, 0.0), floor_fraction * floor)
-    return bool(before - after > margin), float(margin)
