@@ -324,6 +324,11 @@ def test_diagnose_says_unknown_when_no_candidate_explains_the_gap():
     )
     assert dg["effect"] == "unknown"
     assert dg["gap"]["significant"] and dg["gap"]["shrink"] == 0.0
+    # graded: a significant training gap, and the best candidate leaves most of it
+    assert dg["chosen_by"]["significant"] is True
+    assert dg["strength"]["share_of_training_gap"] is None
+    assert dg["strength"]["best_candidate"] in ("sensor_delay", "second_mode")
+    assert dg["strength"]["best_candidate_share"] < 0.5
 
 
 def test_diagnose_finds_two_effects_in_turn():

@@ -423,7 +423,8 @@ def _fit_groups(
 
     ``plans``: ``{label: (spec, [init per seed])}``. A group whose best fit fails the step check is
     refitted from the same starts at twice the substeps, up to ``max_substeps``; still failing, it
-    is marked diverged (it then takes no part in any choice).
+    is marked diverged when it still diverges on some input (a diverged candidate takes no part
+    in any choice), and kept with its step check flagged when it is finite but inexact.
     """
     out: dict[str, _Group] = {}
     pending = dict(plans)
@@ -451,9 +452,14 @@ def _fit_groups(
                     f"refitting at {2 * s}"
                 )
             else:
-                grp.diverged = True
+                # at the cap: a finite but inexact fit is kept (flagged by its step check); one that
+                # still diverges on some experiment's input is reported as diverged
+                grp.diverged = not grp.step["finite"]
                 out[g] = grp
-                d.say(f"  {stage} {g}: diverged or inexact even at {s} substeps; reported as diverged")
+                d.say(
+                    f"  {stage} {g}: {'diverges' if grp.diverged else 'still inexact'} at {s} substeps "
+                    f"({grp.step['change']})" + ("; reported as diverged" if grp.diverged else "")
+                )
         pending = retry
         s *= 2
     if criterion:
@@ -463,7 +469,9 @@ def _fit_groups(
 
 def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
     """The training-only criterion of every seed of every group (cross-validation or FPE)."""
-    live = {g: grp for g, grp in groups.items() if not grp.diverged}
+    # every group, diverged ones too: a reference that diverges on the held-out input is still
+    # the reference on the training data (candidates that diverge are excluded by the judge)
+    live = dict(groups)
     if d.folds:
         jobs, where = [], []
         for g, grp in live.items():
@@ -492,9 +500,6 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
                 k = grp.spec.n_free
                 crit.append(res.best_cost * (n_eff + k) / (n_eff - k) if n_eff > k else float("inf"))
             grp.crit = crit
-    for grp in groups.values():
-        if grp.diverged:
-            grp.crit = [float("inf")] * len(grp.seeds)
 
 
 def _n_eff(r: np.ndarray) -> float:
@@ -879,9 +884,10 @@ def diagnose(
         d, "baseline", {nominal: (base_spec, [None] * seeds)}, generations, substeps, criterion=False
     )[nominal]
     if base.diverged:
-        raise ValueError(
+        say(
             f"the nominal {nominal!r} fitted on {d.train} diverges on some experiment's input even at "
-            f"{max_substeps} substeps ({base.step['change']}); the box or the record is unsuitable"
+            f"{max_substeps} substeps ({base.step['change']}); diagnosing on, the held-out figures "
+            "of a diverging model are reported as diverged"
         )
     timing["baseline"] = time.perf_counter() - t0
     say(
@@ -906,7 +912,9 @@ def diagnose(
     ident = gapmod.identifiability(
         sim, theta, names, free, d.train_records, d.dt, residual_mse=base.best.best_cost
     )
-    scales = priors.fit_scales(nominal, theta, [u for _, u, _ in d.records], d.dt, substeps=s0, hold=hold)
+    # motion scales from every input the nominal integrates (one it diverges on would make them inf)
+    finite_inputs = [u for lab, u, _ in d.records if np.all(np.isfinite(d.predict(base.best, lab, s0)))]
+    scales = priors.fit_scales(nominal, theta, finite_inputs, d.dt, substeps=s0, hold=hold)
     timing["preconditions"] = time.perf_counter() - t0
 
     # where fits: the nominal on each training experiment alone (the held-out one is never fitted)
@@ -955,9 +963,10 @@ def diagnose(
     pred_after = d.predict(final.best, heldout, final.substeps)
     before = reference.best.mse[heldout]
     after = final.best.mse[heldout] if accepted else before
-    floor_h = gapmod.noise_floor(y_h, y_h - pred_before, d.fs)["floor"]
-    if np.all(np.isfinite(pred_after)):
-        floor_h = min(floor_h, gapmod.noise_floor(y_h, y_h - pred_after, d.fs)["floor"])
+    floor_h = gapmod.noise_floor(y_h, None, d.fs)["floor"]
+    for pred in (pred_before, pred_after):
+        if np.all(np.isfinite(pred)):
+            floor_h = min(floor_h, gapmod.noise_floor(y_h, y_h - pred, d.fs)["floor"])
     held_significant = bool(before > max(gap_factor * floor_h, floor_h + 1e-3))
     shrink_seeds = []
     if accepted:
@@ -1057,6 +1066,8 @@ def diagnose(
             "shrink_per_seed": shrink_seeds,
             "shrink_spread": robust_spread(shrink_seeds),
             "significant": held_significant,
+            # which of the two held-out predictions diverge (their MSE is then null, never a number)
+            "diverged": [k for k, v in (("before", before), ("after", after)) if not np.isfinite(v)],
         },
         "rounds": [
             {

@@ -47,6 +47,11 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
+def _held(gap: Mapping, which: str) -> str:
+    """A held-out MSE of the gap table: ``diverged`` where that prediction diverges."""
+    return "diverged" if which in gap.get("diverged", []) else _fmt(gap[which])
+
+
 def figure_spectra(where: Mapping, path: Path) -> Path:
     """Residual-to-output ratio and input-residual coherence per band, one line per experiment."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
@@ -196,6 +201,12 @@ def write_report(
             f"(spread over seeds {_fmt(strength.get('spread_over_seeds'), 2)})"
             if strength.get("share_of_training_gap") is not None
             else ""
+        )
+        + (
+            f"; the best candidate, `{strength['best_candidate']}`, closes "
+            f"{_fmt(strength.get('best_candidate_share'), 3)} of the training gap"
+            if diagnosis["effect"] == "unknown" and strength.get("best_candidate")
+            else ""
         ),
         "",
         f"What it means and what to try next: {diagnosis.get('verdict_help', '')}",
@@ -220,7 +231,7 @@ def write_report(
         "",
         "| held-out MSE (%) | before | after | noise floor | shrink | shrink over seeds |",
         "|---|---|---|---|---|---|",
-        f"| {diagnosis['heldout']} | {_fmt(g['before'])} | {_fmt(g['after'])} | {_fmt(g['floor'])} "
+        f"| {diagnosis['heldout']} | {_held(g, 'before')} | {_held(g, 'after')} | {_fmt(g['floor'])} "
         f"| {_fmt(g['shrink'], 3)} | "
         + (", ".join(_fmt(v, 3) for v in g.get("shrink_per_seed", [])) or "-")
         + " |",
