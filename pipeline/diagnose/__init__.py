@@ -1,5 +1,6 @@
-"""Sim-to-real gap diagnosis (issue 5): where a nominal model misses, which unmodelled effect causes
-it, and how far the gap on a held-out experiment shrinks once the effect is added.
+"""Sim-to-real gap diagnosis (issues 5 and 11): where a nominal model misses, which unmodelled effect
+causes it (chosen on the training experiments only), and how far the gap on a held-out experiment
+shrinks once the effect is added.
 
 Plain functions with plain keyword settings (no Hydra, no Dask, no storage): every DE fit goes
 through a :data:`~pipeline.diagnose.fitting.FitFn` the caller provides.
@@ -7,7 +8,8 @@ through a :data:`~pipeline.diagnose.fitting.FitFn` the caller provides.
 - :func:`diagnose` (:mod:`.core`) -> the ``diagnosis.json`` dict of DESIGN.md;
 - :mod:`.fitting`: :class:`FitJob`, :class:`FitResult`, :data:`FitFn`, :func:`fit_local`, :func:`run_fit`;
 - :mod:`.where`, :mod:`.which`, :mod:`.gap`: the residual maps and tests, the score tests and
-  acceptance, the noise floor and other preconditions;
+  refit starts, the noise floor and other preconditions;
+- :mod:`.priors`: the effects' search boxes and score-test grids from the data's motion scales;
 - :mod:`.blind`: withheld-effect datasets and their scoring; :mod:`.report`: ``report.md``.
 """
 
