@@ -30,7 +30,9 @@ independent jobs.
       :math:`FPE = C\\,(N_{eff} + k) / (N_{eff} - k)` of the training cost ``C`` with ``k`` free
       parameters and :math:`N_{eff}` the sample count deflated by the residual's lag-one
       autocorrelation. The floor of the criterion is the sum of the validation experiments' noise
-      floors (of the training experiment's floor for FPE);
+      floors (of the training experiment's floor for FPE). Each fold refit starts from its seed's
+      all-training fit (jittered, ``fold_generations``, polished): a local refinement, so the
+      validation experiment only picks the basin it starts in, alike for every candidate;
    d. the candidate with the lowest criterion is **accepted** when the control's criterion is
       significantly above its floor (``gap_factor``), the gain beats ``3`` robust seed spreads
       (:func:`robust_spread` over the converged seeds only), a share ``min_gain`` of the control's
