@@ -246,3 +246,24 @@ def test_one_sensitivity_routine_serves_the_diagnosis():
     assert 1e-5 < err < 5e-3  # the 1 % step's truncation error: the given step is the one taken
     J_fine = gap.sensitivity_matrix(sim, theta, [False, False, True], recs[:1], 0.004, relative=False)
     assert np.linalg.norm(J_fine[:, 0] - ref * w) < 1e-5 * np.linalg.norm(ref * w)
+
+
+def test_one_training_experiment_chooses_by_final_prediction_error():
+    from pipeline.models import get_model
+
+    ds = linear_dataset("cubic_stiffness", CUBIC).sel(experiment=["mid", "high"])
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    ch = dg["chosen_by"]
+    assert ch["folds"] == [] and "final prediction error" in ch["criterion"]
+    assert dg["effect"] == "cubic_stiffness"
+    # the criterion recomputed from the stored fit: C (N_eff + k) / (N_eff - k)
+    rec = dg["fits"]["round1/cubic_stiffness"]
+    model = get_model(rec["model"])
+    p = np.array([rec["params"][n] for n in model.param_names])
+    u, y = ds["input"].sel(experiment="mid").values, ds["output"].sel(experiment="mid").values
+    r = y - model.simulate(p, u, 0.004, substeps=rec["substeps"])
+    n_eff, k = core._n_eff(r), 4
+    best = int(np.argmin(rec["train_cost"]))
+    expect = rec["train_cost"][best] * (n_eff + k) / (n_eff - k)
+    assert ch["values"]["cubic_stiffness"] == pytest.approx(expect, rel=1e-9)
+    assert rec["train_cost"][best] == pytest.approx(100 * np.mean(r**2) / np.var(y), rel=1e-9)
