@@ -17,7 +17,9 @@ independent jobs.
    the seeds agree (:func:`_converge`). Preconditions: the noise floor of each training experiment
    (:func:`pipeline.diagnose.gap.noise_floor`), the integrator step, identifiability.
 2. **Rounds**, one per effect, at most ``max_effects`` (:func:`_round`), each from the current model
-   ``M`` (the nominal, then the nominal with the effects accepted so far):
+   ``M`` (the nominal, then the nominal with the effects accepted so far); a further round only
+   while ``M``'s criterion is above ``gap_factor`` times its floor and ``M``'s training cost above
+   ``gap_factor`` times the training experiments' summed noise floors:
 
    a. score tests of every remaining effect at ``M``'s fit (:func:`pipeline.diagnose.which.score_tests`);
    b. the ``top_k`` candidates ``M + e`` refitted (warm-started from ``M``'s seeds) and a *control*,
@@ -504,6 +506,13 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
             grp.crit = crit
 
 
+def _floor_of(d: _Diagnosis, grp: _Group, label: str) -> float:
+    """Noise floor of a training experiment read from a group's best residual (an upper bound)."""
+    y = dict((r[0], r[2]) for r in d.train_records)[label]
+    p = d.predict(grp.best, label, grp.substeps)
+    return gapmod.noise_floor(y, y - p, d.fs)["floor"] if np.all(np.isfinite(p)) else float("inf")
+
+
 def _n_eff(r: np.ndarray) -> float:
     """Sample count deflated by the lag-one autocorrelation, :math:`N (1 - \\rho_1) / (1 + \\rho_1)`."""
     r = np.asarray(r, float) - np.mean(r)
@@ -944,9 +953,20 @@ def diagnose(
             break
         accepted.append(rnd["accepted"])
         cur = rnd["groups"][rnd["accepted"]]
-        # a further round only on a gap the accepted model still leaves on the training data
+        # a further round only on a gap the accepted model still leaves on the training data: in
+        # its criterion, and in its fit of the training experiments themselves. Once that fit is at
+        # their noise floor, what a further term gains in cross-validation is the estimation error
+        # of the first effect from a single experiment (a fold refit), not a second effect
         j = rnd["judge"]
+        train_floor = sum(min(f["floor"], _floor_of(d, cur, lab)) for lab, f in train_floors.items())
+        rnd["train_floor"] = train_floor
         if not cur.value > max(gap_factor * j["criterion_floor"], j["criterion_floor"] + 1e-3):
+            break
+        if not cur.best.best_cost > gap_factor * train_floor:
+            say(
+                f"no further round: {cur.spec.name} fits the training experiments to their noise floor "
+                f"({cur.best.best_cost:.4g} % against {train_floor:.4g} %)"
+            )
             break
 
     # ---- 3. verdict (training only) ---------------------------------------------------------
@@ -1082,6 +1102,7 @@ def diagnose(
                 "ablation": rnd["ablation"],
                 "accepted": rnd["accepted"],
                 "min_gain": rnd["min_gain"],
+                "train_floor": rnd.get("train_floor"),
                 "heldout": {
                     e: (None if g.diverged else g.best.mse.get(heldout)) for e, g in rnd["groups"].items()
                 },
