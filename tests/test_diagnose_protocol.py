@@ -267,3 +267,27 @@ def test_one_training_experiment_chooses_by_final_prediction_error():
     expect = rec["train_cost"][best] * (n_eff + k) / (n_eff - k)
     assert ch["values"]["cubic_stiffness"] == pytest.approx(expect, rel=1e-9)
     assert rec["train_cost"][best] == pytest.approx(100 * np.mean(r**2) / np.var(y), rel=1e-9)
+
+
+def test_a_poorly_converged_reference_cannot_veto_a_refit_at_the_floor():
+    spec = core._Spec("linear", ("m", "c", "k"), np.zeros(3), np.ones(3), np.ones(3, bool), np.zeros(3))
+    job = FitJob(
+        "k", "linear", ("m", "c", "k"), np.zeros(3), np.ones(3), np.ones(3, bool), np.zeros(3), ("a",)
+    )
+    # reference: two seeds agree at 1.0, two are stuck far away (3 and 9); candidate at the floor
+    ref = core._Group("ref", spec, [_fake_result(job, c) for c in (1.0, 1.0, 3.0, 9.0)], 1, agreeing=[0, 1])
+    ref.crit = [1.0, 1.0, 5.0, 9.0]
+    assert ref.value == 1.0 and ref.spread == 0.0  # the stuck seeds widen nothing
+    cand = core._Group("c", spec, [_fake_result(job, c) for c in (0.1, 0.1)], 1, agreeing=[0, 1])
+    cand.crit = [0.11, 0.11]
+    out = core.acceptance(ref.value, ref.spread, cand.value, cand.spread, 0.1, min_gain=0.5, gap_factor=1.5)
+    assert out["passed"] and out["significant"]
+    assert out["margin"] == pytest.approx(0.5 * 0.9)
+    assert out["strength"] == pytest.approx(0.89 / 0.9)
+    # with the plain standard deviation over every seed the margin would be 3 x 3.8 and veto it
+    assert 3 * np.std(ref.crit, ddof=1) > ref.value - cand.value
+    # graded: a gain of less than half the gap is not enough, and no gap is no verdict
+    half = core.acceptance(1.0, 0.0, 0.6, 0.0, 0.1, min_gain=0.5, gap_factor=1.5)
+    assert not half["passed"] and half["strength"] == pytest.approx(0.4 / 0.9)
+    flat = core.acceptance(0.12, 0.0, 0.1, 0.0, 0.1, min_gain=0.5, gap_factor=1.5)
+    assert not flat["significant"] and not flat["passed"]

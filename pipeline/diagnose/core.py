@@ -583,19 +583,51 @@ def credited(candidate: float, ablation: float, margin: float) -> bool:
     return bool(ablation - candidate > margin)
 
 
+def acceptance(
+    reference: float,
+    reference_spread: float,
+    candidate: float,
+    candidate_spread: float,
+    floor: float,
+    *,
+    min_gain: float,
+    gap_factor: float,
+) -> dict:
+    """Whether a candidate's criterion beats the reference's, in the criterion's units (percent).
+
+    The reference's gap is significant when :math:`R > \\max(g F, F + 10^{-3})` (``g`` =
+    ``gap_factor``, ``F`` the criterion's floor); the candidate passes on a significant gap when its
+    gain :math:`R - C` exceeds the margin
+
+    .. math:: \\max(3 s_R,\\; 3 s_C,\\; \\text{min\\_gain}\\,(R - F),\\; 0.1 F),
+
+    ``s`` the robust spreads over the converged seeds of each (:func:`robust_spread`), so that a seed
+    stuck elsewhere widens nothing. The strength is the share of the gap closed, :math:`(R - C) / (R - F)`.
+    """
+    significant = bool(reference > max(gap_factor * floor, floor + 1e-3))
+    gap = reference - floor
+    gain = reference - candidate
+    margin = max(3.0 * reference_spread, 3.0 * candidate_spread, min_gain * max(gap, 0.0), 0.1 * floor)
+    return {
+        "significant": significant,
+        "gain": gain,
+        "margin": margin,
+        "strength": gain / gap if gap > 0 else None,
+        "passed": bool(significant and gain > margin),
+    }
+
+
 def _judge(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group], min_gain: float) -> dict:
     """Choose and judge the candidates of one round on the training criterion only."""
-    g = d.cfg["gap_factor"]
     floor = _criterion_floor(d, ref, cands)
     ref_val = ref.value
-    significant = bool(ref_val > max(g * floor, floor + 1e-3))
     live = {e: c for e, c in cands.items() if not c.diverged and np.isfinite(c.value)}
     best = min(live, key=lambda e: live[e].value) if live else None
     out = {
         "criterion_floor": floor,
         "reference": ref_val,
         "reference_spread": ref.spread,
-        "significant": significant,
+        "significant": bool(ref_val > max(d.cfg["gap_factor"] * floor, floor + 1e-3)),
         "best": best,
         "gain": None,
         "margin": None,
@@ -606,18 +638,14 @@ def _judge(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group], min_gain: fl
     if best is None:
         return out
     c = live[best]
-    gap = ref_val - floor
-    gain = ref_val - c.value
-    margin = max(3.0 * ref.spread, 3.0 * c.spread, min_gain * max(gap, 0.0), 0.1 * floor)
-    per_seed = [(ref_val - c.crit[k]) / gap for k in c.agreeing] if gap > 0 else []
     out.update(
-        gain=gain,
-        margin=margin,
-        strength=gain / gap if gap > 0 else None,
-        strength_spread=robust_spread(per_seed),
-        strength_per_seed=per_seed,
-        passed=bool(significant and gain > margin),
+        acceptance(
+            ref_val, ref.spread, c.value, c.spread, floor, min_gain=min_gain, gap_factor=d.cfg["gap_factor"]
+        )
     )
+    gap = ref_val - floor
+    per_seed = [(ref_val - c.crit[k]) / gap for k in c.agreeing] if gap > 0 else []
+    out.update(strength_spread=robust_spread(per_seed), strength_per_seed=per_seed)
     return out
 
 
