@@ -183,6 +183,7 @@ def test_step_check_flags_an_unstable_integration_on_the_heldout_input():
     )
     assert not core._check_step(d, bad)
     assert bad.step["change"]["high"] > 1e3  # diverging (inf once past the guard)
+    assert bad.step["ok"] is False and bad.step["diverges_at_max_substeps"] is False
     bad.substeps = 2  # h omega = 1.5: stable, though not yet accurate
     core._check_step(d, bad)
     assert np.isfinite(bad.step["change"]["high"]) and bad.step["substeps"] == [2, 4]
@@ -291,3 +292,28 @@ def test_a_poorly_converged_reference_cannot_veto_a_refit_at_the_floor():
     assert not half["passed"] and half["strength"] == pytest.approx(0.4 / 0.9)
     flat = core.acceptance(0.12, 0.0, 0.1, 0.0, 0.1, min_gain=0.5, gap_factor=1.5)
     assert not flat["significant"] and not flat["passed"]
+
+
+def test_a_fit_that_diverges_at_every_step_is_reported_diverged_without_refits():
+    # every job "finds" a linear model with negative damping: it grows on every input, at any step
+    wild = np.array([1.0, -400.0, 6680.0])
+
+    def fit(jobs):
+        return [_fake_result(replace_job(j, wild), 1.0) for j in jobs]
+
+    fit_rec, seen = _recording(fit)
+    d = _bare_diagnosis(fit_rec, fold_generations=3)
+    spec = core._Spec("linear", ("m", "c", "k"), np.full(3, -1e3), np.full(3, 1e5), np.ones(3, bool), wild)
+    grp = core._fit_groups(d, "t", {"g": (spec, [None, None])}, 3, 1)["g"]
+    assert grp.diverged and grp.status == "diverged"
+    assert grp.step["finite"] is False and grp.step["diverges_at_max_substeps"] is True
+    assert grp.record()["status"] == "diverged"
+    # two seeds, no refit at more substeps (it could not help), then the cross-validation refits
+    keys = [j.key for j, _ in seen]
+    assert keys[:2] == ["t/g/s0", "t/g/s1"] and not any("/ss" in k for k in keys)
+
+
+def replace_job(job, vec):
+    from dataclasses import replace
+
+    return replace(job, fixed=np.asarray(vec, float))

@@ -405,10 +405,19 @@ def _check_step(d: _Diagnosis, grp: _Group) -> bool:
         var = float(np.var(p2))
         change[lab] = float(100.0 * np.mean((p1 - p2) ** 2) / var) if var > 0 else 0.0
     ok = finite and max(change.values()) <= d.step_tol
+    # a fit that diverges even at the largest substeps diverges physically on that input (more
+    # substeps cannot help: DE never saw that input), so it is not refitted
+    physical = not finite and any(
+        not np.all(np.isfinite(d.predict(res, lab, d.cfg["max_substeps"])))
+        for lab, c in change.items()
+        if not np.isfinite(c)
+    )
     grp.step = {
         "substeps": [grp.substeps, 2 * grp.substeps],
         "change": change,
         "tolerance": d.step_tol,
+        "finite": finite,
+        "diverges_at_max_substeps": physical,
         "ok": ok,
     }
     return ok
@@ -449,7 +458,7 @@ def _fit_groups(
         for g, grp in fitted.items():
             if _check_step(d, grp):
                 out[g] = grp
-            elif 2 * s <= d.cfg["max_substeps"]:
+            elif 2 * s <= d.cfg["max_substeps"] and not grp.step["diverges_at_max_substeps"]:
                 retry[g] = pending[g]
                 d.say(
                     f"  {stage} {g}: unstable or inexact at {s} substep(s) ({grp.step['change']}); "
@@ -461,8 +470,14 @@ def _fit_groups(
                 grp.diverged = not grp.step["finite"]
                 out[g] = grp
                 d.say(
-                    f"  {stage} {g}: {'diverges' if grp.diverged else 'still inexact'} at {s} substeps "
-                    f"({grp.step['change']})" + ("; reported as diverged" if grp.diverged else "")
+                    f"  {stage} {g}: "
+                    + (
+                        f"diverges on some input, also at {d.cfg['max_substeps']} substeps; "
+                        "reported as diverged"
+                        if grp.diverged
+                        else f"still inexact at {s} substeps"
+                    )
+                    + f" ({grp.step['change']})"
                 )
         pending = retry
         s *= 2
