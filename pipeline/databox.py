@@ -48,6 +48,7 @@ experiment is not looked at) and searches it linearly, as it does the paper's bo
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
@@ -56,6 +57,8 @@ import xarray as xr
 from scipy import signal
 
 from pipeline.data import records as data_records
+
+log = logging.getLogger(__name__)
 
 #: the box spans this factor either side of each scale (the paper's order of magnitude)
 FACTOR = 10.0
@@ -316,7 +319,11 @@ def diagnosis_box(
     box = dict(NOMINAL_BOUNDS[nominal])
     source = dict.fromkeys(box, "model")
     if any(p not in bounds for p in box):
-        derived = data_box(nominal, dataset_scales(dataset, list(train), hold))
+        try:
+            derived = data_box(nominal, dataset_scales(dataset, list(train), hold))
+        except ValueError as err:  # a record the linear fit cannot scale: the model file's box
+            log.warning("%s; the diagnosis keeps the model file's box", err)
+            derived = {}
         for p, (lo, hi, _) in derived.items():
             box[p], source[p] = (lo, hi), "data"
     for p, b in bounds.items():

@@ -108,6 +108,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pandas as pd
 import xarray as xr
+from scipy import stats
 
 from pipeline.models import get_model
 from pipeline.models.base import Model
@@ -561,7 +562,7 @@ def crb_table(
         crb = crb_std(cov)
         est = sub.final_params.values[at][:, free]
         spread = est.std(axis=0, ddof=1)
-        robust = 1.4826 * np.median(np.abs(est - np.median(est, axis=0)), axis=0)
+        robust = stats.median_abs_deviation(est, axis=0, scale="normal")  # normal-consistent MAD
         row = {"nsr": float(nsr), "runs": int(at.size)}
         for j, p in enumerate(free_names):
             row[f"{p}_crb_std"] = crb[j]

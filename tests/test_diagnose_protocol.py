@@ -93,9 +93,12 @@ def test_the_choice_is_recorded_with_its_criterion_values():
 
 
 def test_robust_spread_ignores_one_stuck_seed():
-    assert core.robust_spread([1.0, 2.0, 3.0, 100.0]) == pytest.approx(1.4826 * 1.0)
+    from statistics import NormalDist
+
+    normal = 1.0 / NormalDist().inv_cdf(0.75)  # 1.4826: the MAD of a normal sample is 0.6745 sigma
+    assert core.robust_spread([1.0, 2.0, 3.0, 100.0]) == pytest.approx(normal * 1.0)
     assert core.robust_spread([5.0]) == 0.0
-    assert core.robust_spread([2.0, np.inf, 4.0]) == pytest.approx(1.4826 * 1.0)
+    assert core.robust_spread([2.0, np.inf, 4.0]) == pytest.approx(normal * 1.0)
 
 
 def test_credited_needs_the_ablation_to_stay_above_the_candidate():
@@ -203,9 +206,10 @@ def test_no_gap_on_training_data_says_none_with_its_meaning():
 
 
 def test_refuses_an_empty_candidate_list():
+    rng = np.random.default_rng(0)
     ds = make_dataset(
-        {"a": np.ones(50), "b": np.ones(50)},
-        {"a": np.ones(50), "b": np.ones(50)},
+        {"a": rng.standard_normal(200), "b": rng.standard_normal(200)},
+        {"a": rng.standard_normal(200), "b": rng.standard_normal(200)},
         250.0,
         "force",
         "displacement",
@@ -317,3 +321,35 @@ def replace_job(job, vec):
     from dataclasses import replace
 
     return replace(job, fixed=np.asarray(vec, float))
+
+
+def _pink(rng, n: int) -> np.ndarray:
+    """1/f (pink) noise of unit variance, by shaping white noise in the frequency domain."""
+    f = np.fft.rfftfreq(n)
+    spec = np.fft.rfft(rng.standard_normal(n))
+    spec[1:] /= np.sqrt(f[1:])
+    spec[0] = 0.0
+    x = np.fft.irfft(spec, n)
+    return x / np.std(x)
+
+
+def test_a_correct_model_under_pink_noise_says_none():
+    """The nominal is right and the noise is 1/f: the residual holds nothing the input explains,
+    so the floor is the residual itself (the spectral estimate alone reads it about 3x too low
+    and would call the noise a gap)."""
+    from pipeline.diagnose import gap
+    from pipeline.models import get_model
+    from tests.test_diagnose import DT, FS, THETA
+
+    rng = np.random.default_rng(21)
+    inputs, outputs = {}, {}
+    for lab, a in (("low", 3.0), ("mid", 6.0), ("high", 9.92)):
+        u = rng.standard_normal(600) * a
+        clean = get_model("linear").simulate(THETA, u, DT, substeps=4)
+        inputs[lab], outputs[lab] = u, clean + 0.05 * np.std(clean) * _pink(rng, u.size)
+    ds = make_dataset(inputs, outputs, FS, "force", "displacement")
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **{**SMALL, "pop_size": 30})
+    assert dg["effect"] == "none" and dg["effects"] == []
+    y = outputs["high"]
+    spectral = gap.noise_floor(y, None, FS)["floor"]
+    assert dg["gap"]["floor"] > 2.0 * spectral  # the floor the verdict used is not the spectral one

@@ -64,15 +64,16 @@ def test_a_correct_model_under_coloured_noise_reads_the_true_floor(kind):
 
 
 def test_the_test_keeps_its_size_under_ar_noise():
-    """Nulls under AR(1) 0.9 noise: GLS rejects at about its level, plain OLS would not."""
+    """Nulls under AR(1) 0.9 noise: GLS rejects at about its level (tested at 5 %, where a broken
+    whitening shows), plain OLS would reject nearly always."""
     rejected = 0
     for seed in range(30):
         rng = np.random.default_rng(100 + seed)
         u = force(rng)
         y_hat = get_model("linear").simulate(THETA, u, 1 / FS)
         e = coloured("ar1_strong", rng) * 0.1 * np.std(y_hat)
-        rejected += explained.input_correlation(u, y_hat, e, FS)["p_value"] < explained.ALPHA
-    assert rejected <= 2  # 30 x 1 % expected 0.3; 3 or more has probability < 0.4 %
+        rejected += explained.input_correlation(u, y_hat, e, FS)["p_value"] < 0.05
+    assert rejected <= 5  # 30 x 5 % expected 1.5; 6 or more has probability < 1 %
 
 
 @pytest.mark.parametrize(

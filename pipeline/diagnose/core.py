@@ -71,6 +71,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import xarray as xr
+from scipy import stats
 
 from pipeline.data import experiment_arrays
 from pipeline.databox import diagnosis_box
@@ -147,7 +148,7 @@ def robust_spread(values: Sequence[float]) -> float:
     v = np.asarray([x for x in values if np.isfinite(x)], float)
     if v.size < 2:
         return 0.0
-    return float(1.4826 * np.median(np.abs(v - np.median(v))))
+    return float(stats.median_abs_deviation(v, scale="normal"))
 
 
 @dataclass(frozen=True)

@@ -43,8 +43,10 @@ LAGS = 10
 NONLINEAR_LAGS = 3
 #: order of the autoregressive noise model that whitens the regression
 AR_ORDER = 10
-#: significance level of the input correlation test
-ALPHA = 0.01
+#: significance level of the input correlation test: strict, since each experiment of a diagnosis is
+#: tested and one false alarm on a correct model turns its `none` into a gap (an effect whose
+#: residual the input explains gives p < 1e-6 on records of a few hundred samples)
+ALPHA = 1e-3
 
 
 def _lagged(x: np.ndarray, lags: int) -> np.ndarray:
