@@ -87,3 +87,19 @@ def test_fit_on_an_unknown_experiment_is_refused(three_levels, tmp_path):
     with pytest.raises(ConfigError, match=r"names experiments \['nope'\]"):
         run(app_for(overrides, tmp_path), progress=False)
     assert not (tmp_path / "results.zarr").exists()
+
+
+def test_a_fixed_parameter_is_stored_with_its_value_as_its_box(three_levels, tmp_path):
+    """Nothing was searched for it, so its stored box is its value (and no table flags it on an edge);
+    the free ones keep their box."""
+    app = app_for(
+        ["+sweep=identify", f"data.path={three_levels}", "model=linear", "model.params.m.free=false", *SMALL],
+        tmp_path,
+    )
+    ds = open_results(run(app, progress=False)).load()
+    m = app.model.param_names.index("m")
+    lo, hi = ds.lower.values, ds.upper.values
+    np.testing.assert_array_equal(lo[:, m], app.model.reference[m])
+    np.testing.assert_array_equal(hi[:, m], app.model.reference[m])
+    free = [i for i in range(len(app.model.param_names)) if i != m]
+    assert np.all(hi[:, free] > lo[:, free])  # searched: a box (here the data's)
