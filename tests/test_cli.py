@@ -62,6 +62,17 @@ CLI_REFUSALS = [
         "error: sweep.seeds=1: the range reduction (eq. 13) needs at least 2 runs",
     ),
     (["data.path=no/such/file.zarr"], "error: data.path='no/such/file.zarr' does not exist"),
+    (
+        [
+            "sweep=diagnose",
+            "data.path=pyproject.toml",
+            "model=linear",
+            "diagnose.heldout=x",
+            "data.input_hold=bandlimited",
+        ],
+        "error: data.input_hold='bandlimited': the diagnosis's effect models take zoh or linear "
+        "(the band-limited hold is not in the effect library yet; linear is the nearest)",
+    ),
 ]
 
 #: the same, checked in-process through compose_app (what python -m pipeline composes and validates)

@@ -69,6 +69,8 @@ def check_signal(name: str, x: np.ndarray, n: int | None = None) -> np.ndarray:
 #: hold codes of kernels that interpolate the input themselves (the superset kernel of
 #: :mod:`pipeline.models.effects`); every family of :func:`family` takes every hold of :data:`HOLDS`
 _SELF_INTERPOLATED = {"zoh": 0, "linear": 1}
+#: the holds a kernel that interpolates its input itself takes (the effect library's superset kernel)
+SELF_INTERPOLATED_HOLDS = tuple(_SELF_INTERPOLATED)
 
 
 def check_hold(hold: str) -> int:
