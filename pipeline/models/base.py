@@ -272,7 +272,9 @@ class Prepared:
         self._none_1d = np.empty(0)
         self._none_2d = np.empty((0, 0))
 
-    def _table(self, params: np.ndarray) -> tuple[np.ndarray, int, tuple[int, ...]]:
+    def _padded(self, params: np.ndarray) -> tuple[np.ndarray, int, tuple[int, ...]]:
+        """``params (..., P)`` as ``(S_padded, P)`` rows, padded to whole vectors with copies of the
+        last member (valid, same cost; sliced away after), the member count and the leading shape."""
         fam = self.family
         arr = np.asarray(params, dtype=float)
         if arr.ndim == 0 or arr.shape[-1] != fam.n_params:
@@ -281,13 +283,17 @@ class Prepared:
         flat = arr.reshape(-1, fam.n_params)
         n = flat.shape[0]
         pad = -n % _kernels.LANES
-        if pad:  # whole vectors: copies of the last member (valid, same cost), sliced away after
+        if pad:
             padded = np.empty((n + pad, fam.n_params))
             padded[:n] = flat
             padded[n:] = flat[-1]
             flat = padded
+        return flat, n, lead
+
+    def _table(self, params: np.ndarray) -> tuple[np.ndarray, int, tuple[int, ...]]:
+        flat, n, lead = self._padded(params)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # wild members give inf
-            q = fam.table(flat, self.h)
+            q = self.family.table(flat, self.h)
         if not q.flags.c_contiguous:
             q = np.ascontiguousarray(q)
         return q, n, lead
@@ -343,21 +349,12 @@ class Prepared:
         return sse[:n].reshape(lead)
 
     def _fast_sse(self, params: np.ndarray) -> np.ndarray:
-        fam = self.family
-        arr = np.asarray(params, dtype=float)
-        if arr.ndim == 0 or arr.shape[-1] != fam.n_params:
-            raise ValueError(f"params must have shape (..., {fam.n_params}); got {arr.shape}")
-        lead = arr.shape[:-1]
-        flat = arr.reshape(-1, fam.n_params)
-        n = flat.shape[0]
-        width = n + (-n % _kernels.LANES)
-        pt = np.empty((fam.n_params, width))
-        pt[:, :n] = flat.T
-        pt[:, n:] = flat[-1:].T  # whole vectors, as _table pads
-        sse = np.empty(width)
+        flat, n, lead = self._padded(params)
+        pt = np.ascontiguousarray(flat.T)
+        sse = np.empty(pt.shape[1])
         u, dt = self.fast
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            fam.fast_sse(pt, u, self.ref, dt, self.substeps, sse)
+            self.family.fast_sse(pt, u, self.ref, dt, self.substeps, sse)
         return sse[:n].reshape(lead)
 
     def cost(self, params: np.ndarray) -> np.ndarray:
