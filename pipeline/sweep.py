@@ -335,6 +335,11 @@ def dataset_digest(dataset: xr.Dataset) -> str:
     return h.hexdigest()
 
 
+#: the version of the diagnosis's protocol (pipeline.diagnose.core); raise it when the rules that
+#: produce a diagnosis's fits change, so that an older diagnosis folder is refused, not resumed
+DIAGNOSIS_PROTOCOL = 2
+
+
 def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[str] | None = None) -> dict:
     """Everything that determines the runs' results, as flat dotted keys (the command line's
     names where there is one): the resolved DE settings, the root seed, the model with its bounds,
@@ -360,6 +365,9 @@ def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[s
             out.update(_flatten(_plain(study), f"sweep.studies.{study.name}"))
     if app.diagnose is not None:
         out.update(_flatten(_plain(app.diagnose), "diagnose"))
+        # the diagnosis's own rules (choice on training data, polished and continued fits, step
+        # checks): a store made under other rules holds other fits under the same keys
+        out["diagnose.protocol"] = DIAGNOSIS_PROTOCOL
     if keys is not None:
         out["runs.count"] = len(keys)
         out["runs.sha256"] = hashlib.sha256("\n".join(keys).encode()).hexdigest()

@@ -50,3 +50,22 @@ def test_a_diagnosis_resumed_with_other_settings_is_refused_before_any_fit(diagn
     with pytest.raises(StoreError, match=rf"{key.replace('.', '[.]')} = "):
         run_diagnose(other)
     assert snapshot(out) == before
+
+
+def test_a_diagnosis_folder_of_an_older_protocol_is_refused(diagnosed):
+    """A store whose identity predates the protocol key (or has another version) is refused: its
+    fits were made under other rules and share the keys of the new ones."""
+    import json
+
+    import zarr
+
+    from pipeline import sweep
+    from pipeline.store import check_identity
+
+    path = diagnosed[1] / "results.zarr"
+    group = zarr.open_group(str(path), mode="r")
+    ident = json.loads(group.attrs["identity"])
+    assert ident["diagnose.protocol"] == sweep.DIAGNOSIS_PROTOCOL
+    newer = {**ident, "diagnose.protocol": sweep.DIAGNOSIS_PROTOCOL + 1}
+    with pytest.raises(StoreError, match=r"diagnose\.protocol = 2 there, 3 now"):
+        check_identity(path, newer)
