@@ -28,7 +28,14 @@
 # parameters reproduce the multisine to 3.5e-7 m (0.05 % of its RMS) but the sweep only to 2.6e-6 m
 # (0.4 %, the error growing towards the resonance); scipy's solve_ivp (DOP853, rtol 1e-11) on the
 # closed-form sweep input gives the same 5.5e-7 m over the first 40 000 samples as this pipeline, so
-# the mismatch is in the record (likely the benchmark's own integrator), not in our simulation. The
+# the mismatch is in the record, not in our simulation. Its shape: regressed on the nominal simulation
+# (8 substeps) and its derivatives, the sweep's residual is 7.2e-8 s^2 times the acceleration plus 2.8e-4
+# times the displacement (2.56e-6 -> 1.0e-7 m RMS left), a passband droop 1 - (omega T)^2 / 24 with
+# T ~ 0.95 / fs: the sweep's output reads like the true output averaged over about one sample (a
+# sample-averaging or rate-conversion filter, sinc(omega T / 2): 2.56e-6 -> 1.4e-7 m), which the
+# multisine's (decimate 'fir' in the benchmark's example script: flat to 2e-4 below 50 Hz) does not show.
+# A fit of the sweep therefore absorbs a readout filter into m, k and A. Modelling that filter would
+# mean choosing it from the true parameters, which a fit may not see, so it is not done. The
 # sweep's minimum (cost 4.8e-5 % against the nominal parameters' 1.5e-3 %) therefore lies away from
 # the nominal parameters. For comparison, the multisine's own minimum (the refinement started by hand
 # near the nominal parameters; that fit sees the test) is within 0.09 % of them (multisine 2.7e-7 m,
