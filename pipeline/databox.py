@@ -36,7 +36,8 @@ sets none gets one from the record itself:
    up to :data:`FACTOR` times the linear one) and ``k`` (the stiffness when ``A`` is fixed at 0,
    else a parallel spring in ``[-FACTOR k, FACTOR k]``); ``valve_linear`` from the same fit of the
    relative motion (eq. 18, :math:`P_3 = -1/m`, :math:`P_2 = k/m`, :math:`P_1 = c/m`); the dampers
-   ``boucwen_damper`` and ``dahl`` from the force, displacement and velocity scales. Parameters
+   ``boucwen_damper`` and ``dahl`` from the force, displacement and velocity scales (the damper's
+   ``beta`` on a symmetric linear box: Wen's loop takes either sign while ``|beta| <= gamma``). Parameters
    not listed (exponents, shape factors, the other families' parameters) keep the model file's box.
 3. **Explicit bounds win** (:func:`resolve`): a parameter whose ``lower`` or ``upper`` was set on the
    command line or by a sweep file keeps it; ``data.box=model`` keeps every model file's box.
@@ -239,12 +240,16 @@ def data_box(
     *,
     free: Mapping[str, bool] | None = None,
     fixed: Mapping[str, float] | None = None,
+    exponent: tuple[float, float] = (2.0, 2.0),
 ) -> dict[str, tuple[float, float, str]]:
     """``{param: (lower, upper, scale)}`` from the scales ``sc`` for the parameters of ``model``
     the module docstring lists (step 2); an empty dict for a family without a data box.
 
     ``free`` and ``fixed`` (reference values) say which of ``boucwen_general``'s ``k`` and ``A``
-    carries the stiffness.
+    carries the stiffness. ``exponent`` is the range of Wen's exponent ``n`` the fit searches
+    (its model box): the Bouc-Wen damper's ``gamma`` and ``beta`` scale as :math:`z_u^{-n}` with
+    the yield displacement :math:`z_u` between ``x_rms / FACTOR`` and ``FACTOR x_rms``, so their
+    box spans every corner of that displacement range and of ``exponent``.
     """
     free, fixed = dict(free or {}), dict(fixed or {})
     m, c, k, x = sc.m, sc.c, sc.k, sc.x_rms
@@ -268,13 +273,21 @@ def data_box(
         return {"P1": _around(c / m, "P1"), "P2": _around(k / m, "P2"), "P3": _around(-1.0 / m, "P3")}
     f, v = sc.f_rms, sc.v_rms
     if model == "boucwen_damper":
+        if not (np.isfinite(x) and x > 0):
+            raise ValueError(f"the data box needs a displacement scale; the record gives {x:.3g}")
+        # (1 / (gamma + beta))^(1/n) is the yield displacement z_u: the box holds z_u^-n at every
+        # corner of z_u in [x / FACTOR, FACTOR x] and n in ``exponent``
+        corners = [z**-n for z in (x / FACTOR, x * FACTOR) for n in exponent]
+        g_lo, g_hi = min(corners), max(corners)
         return {
             "c0": _sym(f / v, "c0"),
             "k0": _sym(f / x, "k0"),
             "x0": _sym(x, "x0"),
             "alpha": _around(f / x, "alpha"),
-            "beta": _around(1.0 / x**2, "beta", FACTOR**2),
-            "gamma": _around(1.0 / x**2, "gamma", FACTOR**2),
+            # Wen's loop is bounded for |beta| <= gamma: beta takes either sign (a negative one
+            # softens the loading branch, as MR dampers show), so it is searched linearly
+            "beta": (-g_hi, g_hi, "linear"),
+            "gamma": (g_lo, g_hi, "log"),
         }
     if model == "dahl":
         return {
@@ -355,7 +368,13 @@ def resolve_model(model, dataset: xr.Dataset, *, mode: str = "auto", hold: str =
     scale = list(model.scale or ("linear",) * len(model.param_names))
     if mode != "model" and not all(u or not free[p] for p, u in zip(model.param_names, user, strict=True)):
         fixed = dict(zip(model.param_names, model.reference, strict=True))
-        derived = data_box(model.name, dataset_scales(dataset, hold=hold), free=free, fixed=fixed)
+        exponent = (2.0, 2.0)
+        if "n" in free:
+            i = model.param_names.index("n")
+            exponent = (lower[i], upper[i]) if free["n"] else (fixed["n"], fixed["n"])
+        derived = data_box(
+            model.name, dataset_scales(dataset, hold=hold), free=free, fixed=fixed, exponent=exponent
+        )
         for i, p in enumerate(model.param_names):
             if p in derived and not user[i] and free[p]:
                 lower[i], upper[i], scale[i] = derived[p]

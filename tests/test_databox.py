@@ -253,3 +253,42 @@ def test_a_damper_box_holds_its_reference_values():
         if spec[p]["free"]:
             lo, hi, _ = box[p]
             assert lo <= r <= hi, (p, r, box[p])
+
+
+def test_the_bouc_wen_damper_box_spans_the_exponent_range():
+    """A Bouc-Wen damper with n = 3.5, a yield displacement a quarter of the stroke's RMS and beta = -0.6
+    gamma (a softer loading branch): its gamma and beta lie in the data box built for n in
+    [0.5, 4], beta on a signed box, while the box of n = 2 alone misses that gamma."""
+    names = list(get_model("boucwen_damper").param_names)
+    rng = np.random.default_rng(5)
+    fs, n = 200.0, 3000
+    t = np.arange(n) / fs
+    x = 1.2 * np.sin(2 * np.pi * 1.5 * t) + 0.3 * np.sin(2 * np.pi * 4.1 * t + rng.uniform(0, 6))
+    z_u = 0.25 * np.sqrt(np.mean(x**2))
+    gamma = z_u**-3.5 / 0.4
+    truth = {
+        "c0": 2.0,
+        "k0": 1.0,
+        "x0": 0.0,
+        "alpha": 60.0,
+        "A": 1.0,
+        "beta": -0.6 * gamma,
+        "gamma": gamma,
+        "n": 3.5,
+    }
+    f = get_model("boucwen_damper").simulate(
+        np.array([truth[p] for p in names]),
+        x,
+        1 / fs,
+        substeps=4,
+        input_kind="displacement",
+        output_kind="force",
+    )
+    ds = make_dataset({"a": x}, {"a": f}, fs, "displacement", "force")
+    sc = databox.dataset_scales(ds)
+    box = databox.data_box("boucwen_damper", sc, exponent=(0.5, 4.0))
+    for p in ("c0", "k0", "alpha", "beta", "gamma"):
+        lo, hi, _ = box[p]
+        assert lo <= truth[p] <= hi, (p, truth[p], box[p])
+    assert box["beta"][0] < 0 < box["beta"][1] and box["beta"][2] == "linear"
+    assert not databox.data_box("boucwen_damper", sc)["gamma"][1] >= gamma
