@@ -29,7 +29,7 @@ def nmse(ref: np.ndarray, pred: np.ndarray) -> float:
 def reference(nominal: str, p: dict, u: np.ndarray, dt: float) -> np.ndarray:
     """DOP853 (rtol 1e-10) restarted at every sample with the input held; physical parameters."""
     g = dict(Fc=0.0, v_eps=1.0, k3=0.0, k2=0.0, c2=0.0, dn=0.0, kd=0.0, tau=0.0, mu2=0.0)
-    g.update(w2=1.0, zeta2=1.0, A_h=0.0, gamma_h=0.0, delta_h=0.0)
+    g.update(w2=1.0, zeta2=1.0, A_h=0.0, gamma_h=0.0, delta_h=0.0, kc=0.0, gap=0.0, fd=0.0)
     g.update(p)
     if nominal == "valve_linear":
         mass, c, k = 1.0, g["P1"], g["P2"]
@@ -38,6 +38,9 @@ def reference(nominal: str, p: dict, u: np.ndarray, dt: float) -> np.ndarray:
 
     def acc(y, f):
         x, v, z, s, w, wd = y
+        f = np.sign(f) * max(abs(f) - g["fd"], 0.0)  # the input dead-zone
+        # the one-sided contact engages past the gap, on the gap's side
+        stop = g["kc"] * (max(x - g["gap"], 0.0) if g["gap"] >= 0.0 else min(x - g["gap"], 0.0))
         force = (
             (-g["P3"] * f if nominal == "valve_linear" else f)
             - c * v
@@ -47,6 +50,7 @@ def reference(nominal: str, p: dict, u: np.ndarray, dt: float) -> np.ndarray:
             - g["c2"] * v * abs(v)
             - g["Fc"] * v / np.sqrt(v**2 + g["v_eps"] ** 2)
             - (z if nominal == "boucwen" else g["A_h"] * z)
+            - stop
         )
         coupling = g["mu2"] * mass * (2.0 * g["zeta2"] * g["w2"] * wd + g["w2"] ** 2 * w)
         return (force + coupling) / mass
@@ -114,6 +118,8 @@ def effect_values(effect: str, sc: dict) -> dict:
         "sensor_delay": dict(tau=2.5 * DT),
         "second_mode": dict(mu2=0.1, w2=2.0 * w1, zeta2=0.05),
         "hysteresis": dict(A_h=0.3 * k, gamma_h=0.5 / X**2, delta_h=0.3 / X**2),
+        "contact": dict(kc=0.5 * k, gap=0.5 * X),
+        "input_deadzone": dict(fd=0.5 * INPUT_RMS["linear"]),
     }[effect]
 
 

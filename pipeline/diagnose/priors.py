@@ -30,6 +30,8 @@ class Scales:
     k_ref : the nominal's elastic stiffness (``k``, ``A`` or ``P2``; per unit mass for the valve).
     m_ref : its mass (1 for the valve).
     dt : sample interval.
+    f_rms : largest RMS input over the experiments (``None``: not measured, the nominal's elastic
+        force at one RMS displacement ``k_ref x_rms`` stands in for it).
     """
 
     x_rms: float
@@ -39,6 +41,7 @@ class Scales:
     k_ref: float
     m_ref: float
     dt: float
+    f_rms: float | None = None
 
     @property
     def omega(self) -> float:
@@ -63,10 +66,18 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
       frequency in rad/s (RK4 stays stable), ``zeta2`` in ``[0.005, 0.3]``;
     - ``gamma_h`` in ``[0.05, 50] / X^2`` and ``delta_h`` in ``+-50 / X^2`` (yield displacements
       from about X / 7 to 4.5 X);
-    - ``v_eps`` fixed at ``0.1 v_rms_min``.
+    - ``v_eps`` fixed at ``0.1 v_rms_min``;
+    - ``kc`` (contact) in ``[-0.5, 10] k`` (a stop up to ten times the nominal's stiffness, or a
+      spring going half slack past the gap), the upper end capped where the contact's frequency
+      ``sqrt((k + kc) / m)`` reaches 60 % of the Nyquist frequency in rad/s (RK4 stays stable);
+      ``gap`` in ``+-3 X``;
+    - ``fd`` (input_deadzone) in ``[-0.3, 1] F`` with ``F`` the largest RMS input
+      (:attr:`Scales.f_rms`): a dead-zone up to the input's RMS (most of a low-level record lost),
+      or an over-compensation of 30 % of it.
     """
     X, V, k, m = scales.x_rms, scales.v_rms, abs(scales.k_ref), scales.m_ref
     nyq = 0.6 * np.pi / scales.dt
+    F = scales.f_rms if scales.f_rms is not None else k * X
     w = scales.omega
     table: dict[str, dict[str, tuple[float, float]]] = {
         "coulomb_friction": {"Fc": (-k * X, k * X), "v_eps": (0.1 * scales.v_rms_min,) * 2},
@@ -83,8 +94,9 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
             "gamma_h": (0.05 / X**2, 50.0 / X**2),
             "delta_h": (-50.0 / X**2, 50.0 / X**2),
         },
+        "contact": {"kc": (-0.5 * k, min(10.0 * k, nyq**2 * m - k)), "gap": (-3.0 * X, 3.0 * X)},
+        "input_deadzone": {"fd": (-0.3 * F, F)},
     }
-    del m  # the mass enters through k_ref and omega only
     return table[effect]
 
 
@@ -100,6 +112,9 @@ def score_grid(effect: str, scales: Scales) -> list[dict[str, float]]:
       about its half-power bandwidth, so a coarse grid misses it) and ``zeta2`` at 0.02 and 0.08.
     - ``hysteresis``: yield displacement ``x_y`` at 0.3, 0.6, 1, 1.7 and 3 RMS displacements, with
       ``gamma_h + delta_h = 1 / x_y^2`` split evenly or 80/20 (fuller or thinner loops).
+    - ``contact``: ``gap`` at 0.3, 0.5, 0.8, 1.2 and 2 RMS displacements on either side (a
+      stop engaged from most of the time to a few per cent of it on the largest record, and
+      more often relative to the smaller records' motion).
     - every other effect: one point (its fixed constants only).
     """
     b = effect_bounds(effect, scales)
@@ -113,6 +128,8 @@ def score_grid(effect: str, scales: Scales) -> list[dict[str, float]]:
             for r in (0.3, 0.6, 1.0, 1.7, 3.0)
             for g in (0.5, 0.8)
         ]
+    if effect == "contact":
+        return [{"gap": sign * r * scales.x_rms} for sign in (1.0, -1.0) for r in (0.3, 0.5, 0.8, 1.2, 2.0)]
     return [fixed]
 
 
@@ -139,7 +156,8 @@ def fit_scales(
     Scales
         ``x_rms``, ``v_rms`` the largest RMS displacement and velocity over the experiments,
         ``v_rms_min`` the smallest RMS velocity, ``travel`` the largest :math:`\\int |v| dt`,
-        and the nominal's stiffness and mass (:func:`pipeline.models.effects.nominal_stiffness`).
+        the nominal's stiffness and mass (:func:`pipeline.models.effects.nominal_stiffness`) and
+        ``f_rms`` the largest RMS input.
     """
     x_rms, v_rms, travel = [], [], []
     for u in inputs:
@@ -156,4 +174,5 @@ def fit_scales(
         k_ref=k_ref,
         m_ref=m_ref,
         dt=dt,
+        f_rms=max(float(np.sqrt(np.mean(np.asarray(u, float) ** 2))) for u in inputs),
     )

@@ -19,13 +19,16 @@ One superset equation serves all three families and every combination of effects
 
 .. math::
 
-    \\ddot x = g f - c' v - k'(1 - k_d s) x - k_3' x^3 - k_2' x^2 - c_2' v|v|
+    \\ddot x = g \\tilde f - c' v - k'(1 - k_d s) x - k_3' x^3 - k_2' x^2 - c_2' v|v|
                - F_c' \\frac{v}{\\sqrt{v^2 + v_\\epsilon^2}} - b_z z
-               + \\mu (2 \\zeta_2 \\omega_2 \\dot w + \\omega_2^2 w),
+               + \\mu (2 \\zeta_2 \\omega_2 \\dot w + \\omega_2^2 w)
+               - k_c' \\sigma \\max(\\sigma (x - g_c), 0),
 
     \\dot z = a_z (1 - k_d s) v - \\alpha |v| z |z|^{n-1} - \\beta v |z|^n, \\qquad
     \\dot s = |v|, \\qquad
-    \\ddot w = -(\\ddot x - h f) - 2 \\zeta_2 \\omega_2 \\dot w - \\omega_2^2 w ,
+    \\ddot w = -(\\ddot x - h \\tilde f) - 2 \\zeta_2 \\omega_2 \\dot w - \\omega_2^2 w , \\qquad
+    \\tilde f = \\mathrm{sign}(f) \\max(|f| - f_d, 0), \\qquad
+    \\sigma = \\mathrm{sign}(g_c) \\ (+1 \\text{ at } g_c = 0),
 
 primes meaning "per unit mass" (divided by ``m``; the valve model is per unit mass already). The
 force-driven families have ``g = 1/m``, ``h = 0``; the valve ``g = h = -P3`` (so ``x'' - h f`` is
@@ -74,6 +77,38 @@ Effects (:data:`EFFECTS`; the switch parameter first)
     derivative at ``A_h = 0`` is the hysteretic loop ``w_h`` itself, not ``x`` (which the
     paper's form gives, indistinguishable from a change of ``k``). ``1 / sqrt(gamma_h + delta_h)``
     is the yield displacement.
+``contact``                a one-sided contact (an end stop, a snubber, a bumper meeting the mass
+    after a clearance), params ``kc, gap``: a spring ``kc`` that engages once the displacement
+    passes the signed gap ``gap`` on the gap's side, force ``kc (x - gap)_+`` for ``gap >= 0`` and
+    ``kc min(x - gap, 0)`` for ``gap < 0``, i.e. ``kc sigma max(sigma (x - gap), 0)``: a
+    piecewise-linear stiffness, ``k`` until the contact, ``k + kc`` past it. ``kc = 0`` is the
+    nominal exactly; ``gap`` is a shape parameter (gridded in the score test, free in a refit),
+    and one signed parameter rather than a side flag keeps it continuous for the DE. A negative
+    ``kc`` is a spring that goes slack past the gap. One side rather than a symmetric clearance
+    ``kc [(x - g)_+ + (x + g)_-]`` because that odd form is, under broadband motion, close to the
+    cubic spring already in the library (a hardening of both sides), while the one-sided stop
+    is what neither the odd terms nor the even ``k2 x^2`` reproduce (a kink at one point, a mean
+    offset growing with level); a symmetric clearance shows up here as the stronger side's
+    contact or as a cubic spring. Not smoothed: the force is continuous with a jump of slope at
+    the gap, which RK4 passes with a local first-order error in the step that crosses it (at
+    four substeps the kernel matches a DOP853 reference to 1e-4 % of the output's variance,
+    ``tests/test_effects_contact.py``), and the score test differentiates only with respect to
+    ``kc``, in which the model is smooth. Acts on the relative displacement in the valve model
+    (a stop between the mass and the base).
+``input_deadzone``         a dead-zone on the input path (a backlash in a drive, a threshold of an
+    amplifier or a servo valve's overlap), param ``fd``: the structure receives
+    ``f_eff = sign(f) max(|f| - fd, 0)``, nothing of an input below ``fd``, the rest less ``fd``.
+    ``fd = 0`` is the nominal exactly. ``fd < 0`` continues the same formula to
+    ``f + |fd| sign(f)``, an over-compensated dead-zone (the inverse dead-zone a controller adds
+    to cancel a drive's), so the switch has both signs about zero like every other switch. The
+    score test's direction at ``fd = 0`` is the response to ``-sign(f)``, which is not the
+    response to a Coulomb term ``-sign(v)``. The kink is in the input, not in a state: under the
+    zero-order hold the input is constant over each sample and the dead-zone applies to the
+    held value, so RK4 sees a smooth right-hand side; under the linear hold it is applied at
+    each RK4 stage. Not in ``valve_linear``: its input is the measured base acceleration, a
+    kinematic input the rig imposes through a stiff mount, not a force through a drive with a
+    threshold; a lost motion between base and mass is a clearance of displacement
+    (``contact``), not a threshold on acceleration.
 
 Speed: the kernel loops over members innermost and vectorises. Measured on the project's 2-core
 machine with 32 members: 6 to 16 ns per member-step, depending on the load of the shared
@@ -90,6 +125,7 @@ member-step loaded).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,6 +147,8 @@ EFFECTS = (
     "sensor_delay",
     "second_mode",
     "hysteresis",
+    "contact",
+    "input_deadzone",
 )
 #: the diagnosis verdicts that are not effects
 VERDICTS = ("none", "unknown")
@@ -157,6 +195,8 @@ EFFECT_SPECS: dict[str, Effect] = {
         # off: a critically damped 1 rad/s appendage, which stays bounded and feeds nothing back
         Effect("second_mode", ("mu2", "w2", "zeta2"), (0.0, 1.0, 1.0), shape=("w2", "zeta2")),
         Effect("hysteresis", ("A_h", "gamma_h", "delta_h"), (0.0, 0.0, 0.0), shape=("gamma_h", "delta_h")),
+        Effect("contact", ("kc", "gap"), (0.0, 0.0), shape=("gap",)),
+        Effect("input_deadzone", ("fd",), (0.0,)),
     )
 }
 
@@ -204,15 +244,25 @@ _COMMON = (
     "stiffness_degradation",
     "sensor_delay",
     "second_mode",
+    "contact",
 )
+#: effects of the force-driven families only (the valve's input is a base acceleration)
+_FORCE = ("input_deadzone",)
 FAMILIES: dict[str, Family] = {
     f.nominal: f
     for f in (
-        Family("linear", ("m", "c", "k"), (*_COMMON, "hysteresis"), "force", "displacement", 0),
+        Family(
+            "linear",
+            ("m", "c", "k"),
+            tuple(sorted((*_COMMON, *_FORCE, "hysteresis"), key=EFFECTS.index)),
+            "force",
+            "displacement",
+            0,
+        ),
         Family(
             "boucwen",
             ("m", "c", "alpha", "beta", "A"),
-            tuple(sorted((*_COMMON, "bw_exponent", "linear_stiffness"), key=EFFECTS.index)),
+            tuple(sorted((*_COMMON, *_FORCE, "bw_exponent", "linear_stiffness"), key=EFFECTS.index)),
             "force",
             "displacement",
             0,
@@ -220,7 +270,7 @@ FAMILIES: dict[str, Family] = {
         Family(
             "valve_linear",
             ("P1", "P2", "P3"),
-            (*_COMMON, "hysteresis"),
+            tuple(sorted((*_COMMON, "hysteresis"), key=EFFECTS.index)),
             "base_acceleration",
             "acceleration",
             6,
@@ -250,6 +300,10 @@ _ROWS = (
     "cw",
     "kw",
     "tau",
+    "kc",
+    "gap",
+    "gsign",
+    "fd",
 )
 _R = {name: i for i, name in enumerate(_ROWS)}
 
@@ -259,10 +313,20 @@ _R = {name: i for i, name in enumerate(_ROWS)}
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _input(f, q, m):
+    # the input past the dead-zone, sign(f) max(|f| - fd, 0); exactly f at fd = 0 (copysign and
+    # max compile to vector instructions, a branch on |f| < fd would not)
+    return math.copysign(max(abs(f) - q[22, m], 0.0), f)
+
+
+@njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _acc(x, v, z, s, w, wd, f, q, m):
-    # the (relative) acceleration of the main mass: the first superset equation
+    # the (relative) acceleration of the main mass: the first superset equation, ``f`` the input
+    # past the dead-zone (:func:`_input`)
     xx = x * x
     friction = q[7, m] * v / np.sqrt(v * v + q[8, m])
+    # one-sided contact: sigma (sigma (x - gap))_+ with sigma the side of the gap (+-1)
+    contact = q[19, m] * q[21, m] * max(q[21, m] * (x - q[20, m]), 0.0)
     return (
         q[0, m] * f
         - q[2, m] * v
@@ -272,6 +336,7 @@ def _acc(x, v, z, s, w, wd, f, q, m):
         - friction
         - q[10, m] * z
         + q[15, m] * (q[16, m] * wd + q[17, m] * w)
+        - contact
     )
 
 
@@ -292,6 +357,7 @@ def _state(x, v, z, s, w, wd, which):
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _rhs(x, v, z, s, w, wd, f, q, m, general_n):
+    f = _input(f, q, m)
     a = _acc(x, v, z, s, w, wd, f, q, m)
     if general_n:
         az = abs(z)
@@ -328,7 +394,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
         f = u[i]
         if which == 6:
             for m in range(n_members):
-                out[i, m] = _acc(x[m], v[m], z[m], s[m], w[m], wd[m], f, q, m)
+                out[i, m] = _acc(x[m], v[m], z[m], s[m], w[m], wd[m], _input(f, q, m), q, m)
         elif which == 0:
             for m in range(n_members):
                 out[i, m] = x[m]
@@ -433,7 +499,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def effects_simulate(q, u, dt, substeps, hold, which, out, dead_at):
-    """Superset kernel with n = 2 (vectorised). ``q`` is the (19, S) table, ``out`` (N, S).
+    """Superset kernel with n = 2 (vectorised). ``q`` is the (23, S) table, ``out`` (N, S).
 
     ``hold`` 0 holds the input over each sample, 1 interpolates it linearly; ``which`` selects the
     output: state 0-5 (:data:`STATE_NAMES`) or 6, the (relative) acceleration.
@@ -467,7 +533,7 @@ def _sse_columns(out, ref, sse):
 
 
 def _table(family: Family, sup: np.ndarray, dt: float) -> np.ndarray:
-    """The kernel table (19, S) from superset parameters ``sup (S, P_sup)``."""
+    """The kernel table (23, S) from superset parameters ``sup (S, P_sup)``."""
     col = {name: sup[:, i] for i, name in enumerate(family.superset)}
     n = sup.shape[0]
     q = np.zeros((len(_ROWS), n))
@@ -507,6 +573,11 @@ def _table(family: Family, sup: np.ndarray, dt: float) -> np.ndarray:
         q[_R["cw"]] = 2.0 * col["zeta2"] * col["w2"]
         q[_R["kw"]] = col["w2"] ** 2
         q[_R["tau"]] = col["tau"] / dt
+        q[_R["kc"]] = col["kc"] * minv
+        q[_R["gap"]] = col["gap"]
+        # the side the contact engages on; a zero gap counts as the positive side
+        q[_R["gsign"]] = np.where(col["gap"] < 0.0, -1.0, 1.0)
+        q[_R["fd"]] = col["fd"] if "fd" in col else zero
     return q
 
 
