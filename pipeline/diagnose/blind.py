@@ -51,6 +51,8 @@ SEVERITY = {
     "sensor_delay": (0.2, 2.5),
     "second_mode": (0.02, 0.12),
     "hysteresis": (0.05, 0.4),
+    "contact": (0.1, 1.0),
+    "input_deadzone": (0.035, 0.4),
 }
 
 
@@ -67,7 +69,10 @@ def truth_effect(effect: str, severity: float, motion: Mapping[str, float], rng:
     - ``sensor_delay``: ``tau = s dt``;  ``second_mode``: ``mu2 = s``, ``w2`` from 1.6 to 3 times
       ``omega``, ``zeta2`` from 0.01 to 0.05;
     - ``hysteresis``: ``A_h = s k``, yield displacement ``x_y`` from 0.7 to 1.5 ``X``, ``gamma_h``
-      from 0.3 to 0.7 of ``1 / x_y^2`` and ``delta_h`` the rest of it.
+      from 0.3 to 0.7 of ``1 / x_y^2`` and ``delta_h`` the rest of it;
+    - ``contact``: ``kc = s k``, ``gap`` from 0.3 to 1 ``X`` on a random side;
+    - ``input_deadzone``: ``fd = s k X`` (the elastic force at one RMS displacement, about 0.8 of
+      the input's RMS here).
     """
     X, V, S, k, w, dt = (motion[key] for key in ("X", "V", "S", "k", "omega", "dt"))
     sign = 1.0 if rng.random() < 0.5 else -1.0
@@ -93,6 +98,10 @@ def truth_effect(effect: str, severity: float, motion: Mapping[str, float], rng:
         xy = rng.uniform(0.7, 1.5) * X
         share = rng.uniform(0.3, 0.7)
         return {"A_h": severity * k, "gamma_h": share / xy**2, "delta_h": (1.0 - share) / xy**2}
+    if effect == "contact":
+        return {"kc": severity * k, "gap": sign * rng.uniform(0.3, 1.0) * X}
+    if effect == "input_deadzone":
+        return {"fd": severity * k * X}
     raise KeyError(f"unknown effect {effect!r}")
 
 

@@ -85,11 +85,14 @@ Effects (:data:`EFFECTS`; the switch parameter first)
     nominal exactly; ``gap`` is a shape parameter (gridded in the score test, free in a refit),
     and one signed parameter rather than a side flag keeps it continuous for the DE. A negative
     ``kc`` is a spring that goes slack past the gap. One side rather than a symmetric clearance
-    ``kc [(x - g)_+ + (x + g)_-]`` because that odd form is, under broadband motion, close to the
-    cubic spring already in the library (a hardening of both sides), while the one-sided stop
-    is what neither the odd terms nor the even ``k2 x^2`` reproduce (a kink at one point, a mean
-    offset growing with level); a symmetric clearance shows up here as the stronger side's
-    contact or as a cubic spring. Not smoothed: the force is continuous with a jump of slope at
+    ``kc [(x - g)_+ + (x + g)_-]``: that odd form is a hardening of both sides like the cubic
+    spring already in the library, while a one-sided stop is what neither the odd terms nor the
+    even ``k2 x^2`` reproduce (a kink at one point, a mean offset growing with level). A
+    symmetric clearance is therefore named ``cubic_stiffness`` (seen once: ``kc = k``,
+    ``g = 0.7 X``, shrink 0.81). A one-sided stop and ``quadratic_stiffness`` are both
+    asymmetric stiffenings: the score test can rank either first when the effect is strong (a
+    ``k2`` of 0.15 ``k / X`` ranks ``contact`` first, 0.82 against 0.77, at its best of ten
+    gaps), and the refits tell them apart. Not smoothed: the force is continuous with a jump of slope at
     the gap, which RK4 passes with a local first-order error in the step that crosses it (at
     four substeps the kernel matches a DOP853 reference to 1e-4 % of the output's variance,
     ``tests/test_effects_contact.py``), and the score test differentiates only with respect to
