@@ -9,6 +9,7 @@ where the kernel has ``max``/``copysign``).
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
+from scipy.integrate import solve_ivp
 
 from pipeline.diagnose import diagnose, fit_local, priors, which
 from pipeline.models import effects, get_model
@@ -67,6 +68,59 @@ def test_input_deadzone_matches_solve_ivp(motion, nominal, share):
     )
 
 
+def test_combined_with_every_kernel_variant(motion):
+    # contact and dead-zone together, with a cubic spring (n = 2 kernel) or a free Bouc-Wen
+    # exponent (general-n kernel): each compiled variant against the reference
+    mo = motion["boucwen"]
+    common = {"kc": 2.0 * mo["k"], "gap": -0.4 * mo["X"], "fd": 0.3 * INPUT_RMS["boucwen"]}
+    for name, extra in (
+        ("cubic_stiffness", {"k3": 0.1 * mo["k"] / mo["X"] ** 2}),
+        ("bw_exponent", {"dn": 0.5}),
+    ):
+        model = get_model(f"boucwen+{name}+contact+input_deadzone")
+        values = {**extra, **common}
+        phys = {
+            **dict(zip(effects.FAMILIES["boucwen"].nominal_params, NOMINAL["boucwen"], strict=True)),
+            **values,
+        }
+        ref = reference("boucwen", phys, mo["u"], DT)
+        p = np.r_[NOMINAL["boucwen"], [values[n] for n in model.param_names[5:]]]
+        err4 = nmse(ref, model.simulate(p, mo["u"], DT, substeps=4))
+        print(f"{model.name}: RK4 x4 {err4:.2g} %")
+        assert err4 < 1e-4
+
+
+def test_linear_hold_applies_the_deadzone_to_the_interpolated_input(motion):
+    # under the linear hold the input is a ramp over each sample and the dead-zone acts on it at
+    # every instant: DOP853 over each sample on the ramp, a contact engaged as well
+    mo = motion["linear"]
+    u, (m, c, k) = mo["u"], NOMINAL["linear"]
+    kc, gap, fd = 2.0 * k, 0.4 * mo["X"], 0.4 * INPUT_RMS["linear"]
+
+    def rhs(t, y, f0, f1):
+        f = f0 + (f1 - f0) * t / DT
+        f = np.sign(f) * max(abs(f) - fd, 0.0)
+        return [y[1], (f - c * y[1] - k * y[0] - kc * max(y[0] - gap, 0.0)) / m]
+
+    y, ref = np.zeros(2), np.empty(N)
+    for i in range(N):
+        ref[i] = y[0]
+        if i < N - 1:
+            sol = solve_ivp(rhs, (0.0, DT), y, method="DOP853", rtol=1e-10, atol=1e-14, args=(u[i], u[i + 1]))
+            y = sol.y[:, -1]
+    model = get_model("linear+contact+input_deadzone")
+    p = np.r_[NOMINAL["linear"], kc, gap, fd]
+    err = {s: nmse(ref, model.simulate(p, u, DT, substeps=s, hold="linear")) for s in (1, 4, 8)}
+    zoh = nmse(ref, model.simulate(p, u, DT, substeps=4))
+    print(f"linear hold: RK4 {err} %, the zero-order hold instead {zoh:.2g} %")
+    # the ramp crosses +-fd inside RK4 steps (a kink in time the stages do not see): about first
+    # order in the step, 0.25 % at one substep (the diagnosis's step check raises substeps), and
+    # converging to the reference
+    assert err[1] < 0.5 and err[4] < 5e-4 and err[8] < 1e-4
+    assert err[8] < err[4] / 3 < err[1] / 100
+    assert zoh > 1.0
+
+
 @pytest.mark.parametrize("nominal", FORCE_FAMILIES)
 @pytest.mark.parametrize("hold", ["zoh", "linear"])
 def test_switches_at_zero_are_the_nominal(motion, nominal, hold):
@@ -78,10 +132,14 @@ def test_switches_at_zero_are_the_nominal(motion, nominal, hold):
     assert np.max(np.abs(want - registered)) <= 1e-11 * np.max(np.abs(registered))
     both = get_model(f"{nominal}+contact+input_deadzone")
     assert both.param_names[-3:] == ("kc", "gap", "fd")
-    # the shape parameter at any value, either side: with kc = 0 bit for bit the superset nominal
-    for gap in (0.5 * mo["X"], -0.5 * mo["X"], 0.0):
+    # switches at zero: the nominal to rounding (this model runs the kernel variant with the extra
+    # terms, compiled apart from the nominal's, so the operations may be ordered differently) ...
+    off = both.simulate(np.column_stack([nom, np.zeros((3, 3))]), mo["u"], DT, hold=hold)
+    assert np.max(np.abs(off - want)) <= 1e-12 * np.max(np.abs(want))
+    # ... and the shape parameter at any value, either side, changes not a bit once kc = 0
+    for gap in (0.5 * mo["X"], -0.5 * mo["X"]):
         p = np.column_stack([nom, np.tile([0.0, gap, 0.0], (3, 1))])
-        assert_array_equal(both.simulate(p, mo["u"], DT, hold=hold), want)
+        assert_array_equal(both.simulate(p, mo["u"], DT, hold=hold), off)
 
 
 def test_contact_and_deadzone_act_where_they_should(motion):

@@ -82,8 +82,9 @@ Effects (:data:`EFFECTS`; the switch parameter first)
     passes the signed gap ``gap`` on the gap's side, force ``kc (x - gap)_+`` for ``gap >= 0`` and
     ``kc min(x - gap, 0)`` for ``gap < 0``, i.e. ``kc sigma max(sigma (x - gap), 0)``: a
     piecewise-linear stiffness, ``k`` until the contact, ``k + kc`` past it. ``kc = 0`` is the
-    nominal exactly; ``gap`` is a shape parameter (gridded in the score test, free in a refit),
-    and one signed parameter rather than a side flag keeps it continuous for the DE. A negative
+    nominal (whatever ``gap``; to rounding, as the variant of the kernel differs, Speed);
+    ``gap`` is a shape parameter (gridded in the score test, free in a refit), and one signed
+    parameter rather than a side flag keeps it continuous for the DE. A negative
     ``kc`` is a spring that goes slack past the gap. One side rather than a symmetric clearance
     ``kc [(x - g)_+ + (x + g)_-]``: that odd form is a hardening of both sides like the cubic
     spring already in the library, while a one-sided stop is what neither the odd terms nor the
@@ -101,14 +102,20 @@ Effects (:data:`EFFECTS`; the switch parameter first)
 ``input_deadzone``         a dead-zone on the input path (a backlash in a drive, a threshold of an
     amplifier or a servo valve's overlap), param ``fd``: the structure receives
     ``f_eff = sign(f) max(|f| - fd, 0)``, nothing of an input below ``fd``, the rest less ``fd``.
-    ``fd = 0`` is the nominal exactly. ``fd < 0`` continues the same formula to
+    ``fd = 0`` is the nominal (to rounding, as for ``contact``). ``fd < 0`` continues the same formula to
     ``f + |fd| sign(f)``, an over-compensated dead-zone (the inverse dead-zone a controller adds
     to cancel a drive's), so the switch has both signs about zero like every other switch. The
     score test's direction at ``fd = 0`` is the response to ``-sign(f)``, which is not the
     response to a Coulomb term ``-sign(v)``. The kink is in the input, not in a state: under the
     zero-order hold the input is constant over each sample and the dead-zone applies to the
-    held value, so RK4 sees a smooth right-hand side; under the linear hold it is applied at
-    each RK4 stage. Not in ``valve_linear``: its input is the measured base acceleration, a
+    held value, so RK4 sees a smooth right-hand side (one substep matches a DOP853 reference to
+    4e-5 % of the output's variance). Under the linear hold it is applied at each RK4 stage, and
+    the ramp crosses ``+-fd`` inside a step, a kink in time the stages do not resolve: with ``fd``
+    at 0.4 input RMS, 0.25 % at one substep, 2e-4 % at four, 4e-5 % at eight
+    (``tests/test_effects_contact.py``). Not smoothed: a smoothing narrow enough to keep the
+    dead-zone's shape would not be resolved by the stages either; the diagnosis's step check
+    (each fit against twice its substeps) raises the substeps where the difference matters.
+    Not in ``valve_linear``: its input is the measured base acceleration, a
     kinematic input the rig imposes through a stiff mount, not a force through a drive with a
     threshold; a lost motion between base and mass is a clearance of displacement
     (``contact``), not a threshold on acceleration.
@@ -123,7 +130,13 @@ vectorising the loop. Divergence is guarded like the other kernels (a state beyo
 :data:`~pipeline.models._kernels.DIVERGED` or NaN makes the rest of that member's output
 ``+inf``). ``bw_exponent`` needs ``|z|^(n-1)``, a ``pow`` call that does not
 vectorise, so models with it use a second, scalar variant of the kernel (about 180 ns per
-member-step loaded).
+member-step loaded). The terms of ``contact`` and ``input_deadzone`` (four more table rows in
+the member loop) stop LLVM from vectorising the n = 2 kernel, read from its assembly (386 packed
+double instructions without them, 67 with; plausibly the runtime alias checks between the six
+state arrays and every table row then pass LLVM's limit), so they live in separate compiled
+variants used only by models with one of these effects (:class:`_Augmented`); every other model
+runs the same vectorised code as before they were added. The speed of those variants was not
+measured.
 """
 
 from __future__ import annotations
@@ -323,13 +336,14 @@ def _input(f, q, m):
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _acc(x, v, z, s, w, wd, f, q, m):
+def _acc(x, v, z, s, w, wd, f, q, m, extra):
     # the (relative) acceleration of the main mass: the first superset equation, ``f`` the input
-    # past the dead-zone (:func:`_input`)
+    # past the dead-zone (:func:`_input`); ``extra`` (a constant of each compiled kernel) adds the
+    # contact term
     xx = x * x
     friction = q[7, m] * v / np.sqrt(v * v + q[8, m])
     # one-sided contact: sigma (sigma (x - gap))_+ with sigma the side of the gap (+-1)
-    contact = q[19, m] * q[21, m] * max(q[21, m] * (x - q[20, m]), 0.0)
+    contact = q[19, m] * q[21, m] * max(q[21, m] * (x - q[20, m]), 0.0) if extra else 0.0
     return (
         q[0, m] * f
         - q[2, m] * v
@@ -359,9 +373,10 @@ def _state(x, v, z, s, w, wd, which):
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _rhs(x, v, z, s, w, wd, f, q, m, general_n):
-    f = _input(f, q, m)
-    a = _acc(x, v, z, s, w, wd, f, q, m)
+def _rhs(x, v, z, s, w, wd, f, q, m, general_n, extra):
+    if extra:
+        f = _input(f, q, m)
+    a = _acc(x, v, z, s, w, wd, f, q, m, extra)
     if general_n:
         az = abs(z)
         if az > 0.0:
@@ -379,7 +394,7 @@ def _rhs(x, v, z, s, w, wd, f, q, m, general_n):
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
+def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n, extra):
     n_members = q.shape[1]
     n_samples = u.shape[0]
     h = dt / substeps
@@ -397,7 +412,8 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
         f = u[i]
         if which == 6:
             for m in range(n_members):
-                out[i, m] = _acc(x[m], v[m], z[m], s[m], w[m], wd[m], _input(f, q, m), q, m)
+                fe = _input(f, q, m) if extra else f
+                out[i, m] = _acc(x[m], v[m], z[m], s[m], w[m], wd[m], fe, q, m, extra)
         elif which == 0:
             for m in range(n_members):
                 out[i, m] = x[m]
@@ -414,7 +430,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
             f1 = f0 + slope
             for m in range(n_members):
                 x0, v0, z0, s0, w0, d0 = x[m], v[m], z[m], s[m], w[m], wd[m]
-                k1 = _rhs(x0, v0, z0, s0, w0, d0, f0, q, m, general_n)
+                k1 = _rhs(x0, v0, z0, s0, w0, d0, f0, q, m, general_n, extra)
                 k2 = _rhs(
                     x0 + hh * k1[0],
                     v0 + hh * k1[1],
@@ -426,6 +442,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
                     q,
                     m,
                     general_n,
+                    extra,
                 )
                 k3 = _rhs(
                     x0 + hh * k2[0],
@@ -438,6 +455,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
                     q,
                     m,
                     general_n,
+                    extra,
                 )
                 k4 = _rhs(
                     x0 + h * k3[0],
@@ -450,6 +468,7 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n):
                     q,
                     m,
                     general_n,
+                    extra,
                 )
                 x[m] = x0 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
                 v[m] = v0 + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
@@ -507,13 +526,25 @@ def effects_simulate(q, u, dt, substeps, hold, which, out, dead_at):
     ``hold`` 0 holds the input over each sample, 1 interpolates it linearly; ``which`` selects the
     output: state 0-5 (:data:`STATE_NAMES`) or 6, the (relative) acceleration.
     """
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False)
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def effects_simulate_extra(q, u, dt, substeps, hold, which, out, dead_at):
+    """Superset kernel with n = 2 and the contact and input dead-zone terms (rows 19-22)."""
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def effects_simulate_general_n(q, u, dt, substeps, hold, which, out, dead_at):
     """Superset kernel with a free Bouc-Wen exponent (scalar: ``pow`` does not vectorise)."""
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True)
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def effects_simulate_general_n_extra(q, u, dt, substeps, hold, which, out, dead_at):
+    """Superset kernel with a free Bouc-Wen exponent, the contact and the input dead-zone."""
+    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -637,7 +668,13 @@ class _Augmented:
         self.names = param_names(self.nominal, self.effects)
         self.index = np.array([self.family.superset.index(p) for p in self.names])
         self.off = self.family.off_vector()
-        self.kernel = effects_simulate_general_n if "bw_exponent" in self.effects else effects_simulate
+        # four compiled variants: the terms of contact and input_deadzone only where used, since
+        # they stop the n = 2 kernel from vectorising (module docstring, Speed)
+        extra = bool({"contact", "input_deadzone"} & set(self.effects))
+        if "bw_exponent" in self.effects:
+            self.kernel = effects_simulate_general_n_extra if extra else effects_simulate_general_n
+        else:
+            self.kernel = effects_simulate_extra if extra else effects_simulate
 
     def raw(
         self, params: np.ndarray, u: np.ndarray, dt: float, substeps: int, hold: str, which: int
