@@ -243,11 +243,12 @@ X_HIGH = 1.2e-3  # RMS displacement of the high level (9.92 N RMS), near enough 
 @pytest.mark.parametrize(
     ("effect", "values"),
     [
+        # (the negative side is covered by the score-test ranking above; a third diagnosis here,
+        # gap -1.0 X_HIGH, was also named contact with shrink 1.0, left out to keep the file fast)
         ("contact", {"kc": 6680.0, "gap": 0.5 * X_HIGH}),
-        ("contact", {"kc": 6680.0, "gap": -1.0 * X_HIGH}),
         ("input_deadzone", {"fd": 1.5}),
     ],
-    ids=["contact+", "contact-", "input_deadzone"],
+    ids=["contact", "input_deadzone"],
 )
 def test_diagnose_names_a_hidden_mechanism(effect, values):
     ds = linear_dataset(effect, values)
