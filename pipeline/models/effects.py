@@ -132,8 +132,8 @@ vectorising the loop. Divergence is guarded like the other kernels (a state beyo
 vectorise, so models with it use a second, scalar variant of the kernel (about 180 ns per
 member-step loaded). The terms of ``contact`` and ``input_deadzone`` (four more table rows in
 the member loop) stop LLVM from vectorising the n = 2 kernel, read from its assembly (386 packed
-double instructions without them, 67 with; plausibly the runtime alias checks between the six
-state arrays and every table row then pass LLVM's limit), so they live in separate compiled
+double instructions without them, 67 with; the cause is not established: reading the four
+values from one member-major block instead of four rows did not restore it), so they live in separate compiled
 variants used only by models with one of these effects (:class:`_Augmented`); every other model
 runs the same vectorised code as before they were added. The speed of those variants was not
 measured.
