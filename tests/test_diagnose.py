@@ -194,9 +194,9 @@ def test_score_test_ranks_the_true_effect_first(effect):
         DT,
         _scales(records, theta),
     )
-    assert rows[0]["effect"] == effect, [(r["effect"], round(r["score"], 3)) for r in rows[:3]]
+    assert rows[0]["effect"] == effect, [(r["effect"], round(r["score"], 3), r["p_value"]) for r in rows[:3]]
     assert rows[0]["p_value"] < 1e-3
-    assert rows[0]["score"] > rows[1]["score"]
+    assert rows[0]["p_value"] <= rows[1]["p_value"]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -229,7 +229,7 @@ def test_score_test_ranks_contact_and_deadzone_first(effect, values):
     print(effect, vals, [(r["effect"], round(r["score"], 3), f"{r['p_value']:.1e}") for r in rows[:3]])
     assert rows[0]["effect"] == effect
     assert rows[0]["p_value"] < 1e-3
-    assert rows[0]["score"] > rows[1]["score"]
+    assert rows[0]["p_value"] <= rows[1]["p_value"]
     if effect == "contact":  # the best grid point is on the true side
         assert np.sign(rows[0]["grid_point"]["gap"]) == np.sign(vals["gap"])
 

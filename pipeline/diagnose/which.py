@@ -20,13 +20,17 @@ invariant to the scale of the effect parameter, and is what the candidates are r
 p-value refers :math:`F` to :math:`F(1, N_{eff} - P - 1)`; residuals of a misfit are autocorrelated,
 so the sample count is deflated to :math:`N_{eff} = N (1 - \\rho_1) / (1 + \\rho_1)` (the AR(1)
 variance inflation, :math:`\\rho_1` the lag-one autocorrelation of :math:`\\tilde r`), which still
-overstates significance for strongly coloured residuals: rank by the score, read the p-value
-as a screen. Effects with shape parameters (``second_mode``, ``hysteresis``) are tested at each
-point of :func:`pipeline.diagnose.priors.score_grid`; the best point is kept and its p-value
-multiplied by the number of points (Bonferroni). Sensitivities are central differences by
-:func:`pipeline.uncertainty.sensitivity_matrix` (via :func:`pipeline.diagnose.gap.sensitivity_matrix`):
-the model's own parameters at its relative step, the switch at ``1e-3`` of its bound (a linear
-regime for every effect here).
+overstates significance for strongly coloured residuals: read the p-value as a screen. Effects
+with shape parameters (``second_mode``, ``hysteresis``, ``contact``) are tested at each point of
+:func:`pipeline.diagnose.priors.score_grid`; the best point is kept and its p-value multiplied by
+the number of points (Bonferroni). Candidates are ranked by that corrected p-value (ties, such as
+p-values below floating-point precision, by the score): every candidate is referred to the same
+residual and the same :math:`N_{eff}`, so this is the ranking by score with a charge for the
+grid's extra chances, which a best-of-ten score would otherwise win against a one-parameter
+effect that explains about as much (a one-sided contact against a quadratic spring).
+Sensitivities are central differences by :func:`pipeline.uncertainty.sensitivity_matrix` (via
+:func:`pipeline.diagnose.gap.sensitivity_matrix`): the model's own parameters at its relative
+step, the switch at ``1e-3`` of its bound (a linear regime for every effect here).
 
 The regression also gives the one-step (Gauss-Newton) estimate of the effect and of the change of
 the model's parameters, which seeds the refit population.
@@ -113,8 +117,9 @@ def score_tests(
     Returns
     -------
     ``[{"effect", "score", "p_value", "F", "n_eff", "grid_point", "beta", "delta_theta"}, ...]``
-    sorted by decreasing score; ``beta`` is the one-step estimate of the switch and ``delta_theta``
-    the accompanying change of the base parameters (full vector, zeros where fixed).
+    sorted by increasing corrected p-value, then decreasing score; ``beta`` is the one-step
+    estimate of the switch and ``delta_theta`` the accompanying change of the base parameters
+    (full vector, zeros where fixed).
     """
     base_params = np.asarray(base_params, float)
     free_idx = np.flatnonzero(np.asarray(base_free, bool))
@@ -211,7 +216,7 @@ def score_tests(
             }
         best["p_value"] = float(min(1.0, best.pop("p_value_raw") * len(grid)))
         out_rows.append(best)
-    out_rows.sort(key=lambda row: -row["score"])
+    out_rows.sort(key=lambda row: (row["p_value"], -row["score"]))
     return out_rows
 
 
