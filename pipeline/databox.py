@@ -36,7 +36,8 @@ sets none gets one from the record itself:
    up to :data:`FACTOR` times the linear one) and ``k`` (the stiffness when ``A`` is fixed at 0,
    else a parallel spring in ``[-FACTOR k, FACTOR k]``); ``valve_linear`` from the same fit of the
    relative motion (eq. 18, :math:`P_3 = -1/m`, :math:`P_2 = k/m`, :math:`P_1 = c/m`); the dampers
-   ``boucwen_damper`` and ``dahl`` from the force, displacement and velocity scales. Parameters
+   ``boucwen_damper`` and ``dahl`` from the force, displacement and velocity scales, and
+   ``viscous_damper`` (``F = c0 v + k0 x + f0``) likewise, its ``f0`` box holding the fit's offset. Parameters
    not listed (exponents, shape factors, the other families' parameters) keep the model file's box.
 3. **Explicit bounds win** (:func:`resolve`): a parameter whose ``lower`` or ``upper`` was set on the
    command line or by a sweep file keeps it; ``data.box=model`` keeps every model file's box.
@@ -91,6 +92,8 @@ class LinearScales:
     f_rms: float
     #: "frf" (force- or base-driven, Levy fit) or "force" (motion in, force out)
     method: str
+    #: the force offset ``b`` of the motion-driven fit (0 for a force-driven record)
+    f0: float = 0.0
 
 
 def _segment(n: int) -> int:
@@ -205,7 +208,7 @@ def linear_scales(
         fo.append(y)
     x, v, force = (np.concatenate(a) for a in (xs, vs, fo))
     a = np.column_stack([v, x, np.ones_like(x)])
-    (c, k, _b), *_ = np.linalg.lstsq(a, force, rcond=None)
+    (c, k, b), *_ = np.linalg.lstsq(a, force, rcond=None)
     return LinearScales(
         0.0,
         float(c),
@@ -214,6 +217,7 @@ def linear_scales(
         float(np.sqrt(np.mean(v**2))),
         float(np.sqrt(np.mean((force - force.mean()) ** 2))),
         "force",
+        float(b),
     )
 
 
@@ -267,6 +271,9 @@ def data_box(
             raise ValueError(f"the data box needs P3 = -1/m > 0; the record's fit gives m = {m:.3g}")
         return {"P1": _around(c / m, "P1"), "P2": _around(k / m, "P2"), "P3": _around(-1.0 / m, "P3")}
     f, v = sc.f_rms, sc.v_rms
+    if model == "viscous_damper":
+        # the fit F ~ c v + k x + b itself: its scales, and an offset box that holds b
+        return {"c0": _sym(f / v, "c0"), "k0": _sym(f / x, "k0"), "f0": _sym(max(f, abs(sc.f0)), "f0")}
     if model == "boucwen_damper":
         return {
             "c0": _sym(f / v, "c0"),

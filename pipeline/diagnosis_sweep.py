@@ -24,7 +24,7 @@ from pipeline.data import experiment_arrays
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
-from pipeline.models import effects
+from pipeline.models import effects, effects_motion
 from pipeline.models.base import SELF_INTERPOLATED_HOLDS
 from pipeline.runner import RunSpec
 from pipeline.schema import DATA_VARIABLES, FINISHED, VARIABLES, spec_coords, string_array
@@ -83,8 +83,12 @@ class StoreFitter:
     ):
         self.path, self.app, self.dataset, self.ex, self.prefix = Path(path), app, dataset, ex, prefix
         self.records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
-        self.data = replace(app.data, fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
         self.nominal = app.model.name
+        # a motion-driven nominal's fits read the record's input kind (displacement or velocity)
+        kind = effects_motion.kind_kwargs(self.nominal, dataset.attrs["input_kind"])
+        self.data = replace(
+            app.data, fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]), **kind
+        )
         self.identity = identity(app, dataset)
         if self.path.exists():
             check_identity(self.path, self.identity)

@@ -63,10 +63,10 @@ def check_diagnosable(dataset: xr.Dataset, nominal: str, heldout: str) -> None:
         )
     fam = effects.FAMILIES[nominal]
     kinds = (dataset.attrs.get("input_kind"), dataset.attrs.get("output_kind"))
-    if kinds != (fam.input_kind, fam.output_kind):
+    if kinds[0] not in fam.input_kinds or kinds[1] != fam.output_kind:
         raise ValueError(
-            f"model {nominal!r} takes {fam.input_kind} in and {fam.output_kind} out; the dataset has "
-            f"input_kind={kinds[0]!r}, output_kind={kinds[1]!r}"
+            f"model {nominal!r} takes {' or '.join(fam.input_kinds)} in and {fam.output_kind} out; the "
+            f"dataset has input_kind={kinds[0]!r}, output_kind={kinds[1]!r}"
         )
     check_identifiable(dataset)
     info = describe(dataset)

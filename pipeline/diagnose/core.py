@@ -81,7 +81,7 @@ from pipeline.diagnose import where as wheremod
 from pipeline.diagnose import which as whichmod
 from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.fitting import FitFn, FitJob, FitResult, job_seed
-from pipeline.models import effects, get_model
+from pipeline.models import effects, effects_motion, get_model
 
 log = logging.getLogger("pipeline.diagnose")
 
@@ -97,6 +97,18 @@ NOMINAL_BOUNDS: dict[str, dict[str, tuple[float, float]]] = {
         "A": (668.0, 66800.0),
     },
     "valve_linear": {"P1": (0.5, 60.0), "P2": (2000.0, 20000.0), "P3": (0.1, 5.0)},
+    # motion-driven (conf/model/viscous_damper.yaml, boucwen_damper.yaml: damper records in cm, N)
+    "viscous_damper": {"c0": (-60.0, 60.0), "k0": (-700.0, 700.0), "f0": (-500.0, 500.0)},
+    "boucwen_damper": {
+        "c0": (-100.0, 100.0),
+        "k0": (-50.0, 50.0),
+        "x0": (-50.0, 50.0),
+        "alpha": (1e-2, 1e4),
+        "A": (0.1, 10.0),
+        "beta": (1e-3, 1e4),
+        "gamma": (1e-3, 1e4),
+        "n": (0.5, 4.0),
+    },
 }
 
 #: what each verdict means and what to try next (report.md and diagnosis.json)
@@ -243,6 +255,8 @@ class _Diagnosis:
         self.train = [lab for lab in self.labels if lab != heldout]
         self.train_records = [rec for rec in self.records if rec[0] != heldout]
         self.inputs = {lab: u for lab, u, _ in self.records}
+        # a motion-driven nominal reads the record's input kind (displacement or velocity)
+        self.record = effects_motion.kind_kwargs(nominal, dataset.attrs.get("input_kind"))
         self.fs = float(dataset.attrs["fs"])
         self.dt = 1.0 / self.fs
         self.n_fits = 0
@@ -299,7 +313,7 @@ class _Diagnosis:
 
     def predict(self, res: FitResult, label: str, substeps: int) -> np.ndarray:
         return get_model(res.model).simulate(
-            res.best, self.inputs[label], self.dt, substeps=substeps, hold=self.cfg["hold"]
+            res.best, self.inputs[label], self.dt, substeps=substeps, hold=self.cfg["hold"], **self.record
         )
 
 
@@ -703,6 +717,7 @@ def _round(
         scales,
         substeps=cur.substeps,
         hold=c["hold"],
+        **d.record,
     )
     d.say(
         f"round {r} from {cur.spec.name}: score tests "
@@ -879,10 +894,10 @@ def diagnose(
     if len(labels) < 2:
         raise ValueError("a diagnosis needs at least two experiments: one to fit, one held out")
     kinds = (dataset.attrs.get("input_kind"), dataset.attrs.get("output_kind"))
-    if kinds != (fam.input_kind, fam.output_kind):
+    if kinds[0] not in fam.input_kinds or kinds[1] != fam.output_kind:
         raise ValueError(
-            f"model {nominal!r} takes {fam.input_kind} in and {fam.output_kind} out; the dataset has "
-            f"input_kind={kinds[0]!r}, output_kind={kinds[1]!r}"
+            f"model {nominal!r} takes {' or '.join(fam.input_kinds)} in and {fam.output_kind} out; the "
+            f"dataset has input_kind={kinds[0]!r}, output_kind={kinds[1]!r}"
         )
     cand = list(fam.effects if candidates is None else candidates)
     if not cand:
@@ -963,7 +978,7 @@ def diagnose(
 
     def sim(p, u, dt, *, substeps=1):
         # the checks' substeps count in multiples of the baseline's own
-        return model.simulate(p, u, dt, substeps=substeps * s0, hold=hold)
+        return model.simulate(p, u, dt, substeps=substeps * s0, hold=hold, **d.record)
 
     train_floors = {
         lab: gapmod.noise_floor(y, y - d.predict(base.best, lab, s0), d.fs, input=u)
@@ -975,7 +990,7 @@ def diagnose(
     )
     # motion scales from every input the nominal integrates (one it diverges on would make them inf)
     finite_inputs = [u for lab, u, _ in d.records if np.all(np.isfinite(d.predict(base.best, lab, s0)))]
-    scales = priors.fit_scales(nominal, theta, finite_inputs, d.dt, substeps=s0, hold=hold)
+    scales = priors.fit_scales(nominal, theta, finite_inputs, d.dt, substeps=s0, hold=hold, **d.record)
     timing["preconditions"] = time.perf_counter() - t0
 
     # where fits: the nominal on each training experiment alone (the held-out one is never fitted)
@@ -1053,7 +1068,7 @@ def diagnose(
     matrix["joint"] = dict(base.best.mse)
     nominal_states = {}
     for lab, u, _ in d.records:
-        st = effects.states(nominal, theta, u, d.dt, substeps=s0, hold=hold)
+        st = effects.states(nominal, theta, u, d.dt, substeps=s0, hold=hold, **d.record)
         nominal_states[lab] = {"x": st["x"], "v": st["v"]}
     preds = {lab: d.predict(base.best, lab, s0) for lab in d.labels}
     where = wheremod.where_maps(d.records, preds, nominal_states, d.fs, matrix=matrix)

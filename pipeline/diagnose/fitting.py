@@ -22,7 +22,7 @@ import xarray as xr
 
 from pipeline.data import experiment_arrays
 from pipeline.de import check_settings
-from pipeline.models import get_model
+from pipeline.models import effects_motion, get_model
 from pipeline.objective import check_bounds
 from pipeline.polish import polish_accepted
 from pipeline.runner import RunSpec, run_one
@@ -240,7 +240,9 @@ def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
     FitResult
     """
     records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
-    data = DataConfig(kind="file", fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]))
+    # a motion-driven model reads the record's input kind (displacement or velocity)
+    kind = effects_motion.kind_kwargs(job.model, dataset.attrs["input_kind"])
+    data = DataConfig(kind="file", fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]), **kind)
     seed = job.seed[0] if isinstance(job.seed, tuple) else int(job.seed)  # the key supplies the rest
     run = run_one(run_spec(job, records, data, root_seed=seed))
     return result_from_run(run.isel(run=0).assign_coords(experiment=[r[0] for r in records]), job)

@@ -124,6 +124,7 @@ def fit_scales(
     *,
     substeps: int = 1,
     hold: str = "zoh",
+    **record,
 ) -> Scales:
     """Motion scales of the fitted nominal on every experiment's input (no output is read).
 
@@ -133,6 +134,7 @@ def fit_scales(
     params : its fitted vector.
     inputs : every experiment's input record (the held-out one included: only its input is used).
     dt, substeps, hold : as the fits.
+    record : a motion-driven family's record keywords (``input_kind``).
 
     Returns
     -------
@@ -143,11 +145,13 @@ def fit_scales(
     """
     x_rms, v_rms, travel = [], [], []
     for u in inputs:
-        st = effects.states(nominal, params, u, dt, substeps=substeps, hold=hold)
+        st = effects.states(nominal, params, u, dt, substeps=substeps, hold=hold, **record)
         x_rms.append(float(np.sqrt(np.mean(st["x"] ** 2))))
         v_rms.append(float(np.sqrt(np.mean(st["v"] ** 2))))
         travel.append(float(st["s"][-1]))
-    k_ref, m_ref = effects.nominal_stiffness(nominal, params)
+    # a motion-driven nominal's stiffness is its force's secant at the RMS motion
+    motion = dict(x_rms=max(x_rms), v_rms=max(v_rms)) if effects.FAMILIES[nominal].motion else {}
+    k_ref, m_ref = effects.nominal_stiffness(nominal, params, **motion)
     return Scales(
         x_rms=max(x_rms),
         v_rms=max(v_rms),

@@ -26,7 +26,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.data import experiment_arrays
-from pipeline.models import get_model
+from pipeline.models import effects_motion, get_model
 
 #: seconds of the held-out record shown in the overlay
 WINDOW_S = 2.0
@@ -130,15 +130,20 @@ def figure_overlay(diagnosis: Mapping, dataset: xr.Dataset, path: Path) -> Path:
     dt = 1.0 / fs
     ((_, u, y),) = experiment_arrays(dataset, heldout)
     hold = diagnosis.get("settings", {}).get("hold", "zoh")
+    record = effects_motion.kind_kwargs(diagnosis["nominal_model"], dataset.attrs.get("input_kind"))
     base = get_model(diagnosis["nominal_model"])
     p0 = np.array([diagnosis["baseline"]["params"][n] for n in base.param_names])
     # each model at the step it was judged at (the diagnosis raises substeps where needed)
-    pred0 = base.simulate(p0, u, dt, hold=hold, substeps=int(diagnosis["baseline"].get("substeps", 1)))
+    pred0 = base.simulate(
+        p0, u, dt, hold=hold, substeps=int(diagnosis["baseline"].get("substeps", 1)), **record
+    )
     pred1 = None
     if diagnosis.get("refit"):
         m1 = get_model(diagnosis["refit"]["model"])
         p1 = np.array([diagnosis["refit"]["params"][n] for n in m1.param_names])
-        pred1 = m1.simulate(p1, u, dt, hold=hold, substeps=int(diagnosis["refit"].get("substeps", 1)))
+        pred1 = m1.simulate(
+            p1, u, dt, hold=hold, substeps=int(diagnosis["refit"].get("substeps", 1)), **record
+        )
     n = min(u.size, int(WINDOW_S * fs))
     t = np.arange(n) * dt
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)

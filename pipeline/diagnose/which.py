@@ -54,12 +54,13 @@ SWITCH_STEP = 1e-3
 
 
 def simulate_any(
-    name: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    name: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh", **record
 ) -> np.ndarray:
-    """Simulate a nominal family (through the superset kernel) or an augmented model by name."""
+    """Simulate a nominal family (through the superset kernel) or an augmented model by name;
+    ``record``: a motion-driven family's record keywords (``input_kind``)."""
     if "+" in name:
-        return get_model(name).simulate(params, u, dt, substeps=substeps, hold=hold)
-    return effects.superset_simulate(name, params, u, dt, substeps=substeps, hold=hold)
+        return get_model(name).simulate(params, u, dt, substeps=substeps, hold=hold, **record)
+    return effects.superset_simulate(name, params, u, dt, substeps=substeps, hold=hold, **record)
 
 
 def augmented_vector(
@@ -96,6 +97,7 @@ def score_tests(
     *,
     substeps: int = 1,
     hold: str = "zoh",
+    **record,
 ) -> list[dict[str, object]]:
     """Score test of each candidate effect at the current fit, best first.
 
@@ -109,6 +111,7 @@ def score_tests(
     dt : sample interval.
     scales : data scales for the effect bounds and grids.
     substeps, hold : RK4 steps per sample and input hold.
+    record : a motion-driven family's record keywords (``input_kind``).
 
     Returns
     -------
@@ -122,7 +125,9 @@ def score_tests(
 
     # residual and the base model's sensitivities (the package's one finite-difference routine)
     def sim(name):
-        return lambda p, u, dt, *, substeps=1: simulate_any(name, p, u, dt, substeps=substeps, hold=hold)
+        return lambda p, u, dt, *, substeps=1: simulate_any(
+            name, p, u, dt, substeps=substeps, hold=hold, **record
+        )
 
     res_blocks = [y - sim(base_name)(base_params, u, dt, substeps=substeps) for _, u, y in records]
     r = _weighted(res_blocks, weights)

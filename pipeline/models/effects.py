@@ -98,6 +98,7 @@ from numba import njit
 from pipeline.models import _kernels
 from pipeline.models._kernels import DIVERGED, FASTMATH
 from pipeline.models.base import Model, check_hold, check_params, check_signal, check_step, mse_from_sse
+from pipeline.models.boucwen_damper import PARAM_NAMES as _BOUCWEN_DAMPER_PARAMS
 
 #: the effect vocabulary (DESIGN.md section 2), in the canonical order of augmented model names
 EFFECTS = (
@@ -172,6 +173,9 @@ class Family:
     effects : the applicable effects, canonical order.
     input_kind, output_kind : as the nominal model.
     readout : the kernel's output selector (0 displacement, 6 relative acceleration).
+    input_kinds : every input kind it takes (default: ``input_kind`` alone).
+    motion : motion in, force out: simulated by :mod:`pipeline.models.effects_motion`, not by
+        this module's force-driven kernel.
     """
 
     nominal: str
@@ -180,9 +184,13 @@ class Family:
     input_kind: str
     output_kind: str
     readout: int
+    input_kinds: tuple[str, ...] = ()
+    motion: bool = False
     superset: tuple[str, ...] = field(init=False)
 
     def __post_init__(self) -> None:
+        if not self.input_kinds:
+            object.__setattr__(self, "input_kinds", (self.input_kind,))
         names = list(self.nominal_params)
         for e in self.effects:
             names.extend(EFFECT_SPECS[e].params)
@@ -205,6 +213,14 @@ _COMMON = (
     "sensor_delay",
     "second_mode",
 )
+_MOTION_COMMON = (
+    "coulomb_friction",
+    "cubic_stiffness",
+    "quadratic_stiffness",
+    "quadratic_damping",
+    "stiffness_degradation",
+    "sensor_delay",
+)
 FAMILIES: dict[str, Family] = {
     f.nominal: f
     for f in (
@@ -224,6 +240,28 @@ FAMILIES: dict[str, Family] = {
             "base_acceleration",
             "acceleration",
             6,
+        ),
+        # motion in, force out (pipeline.models.effects_motion): the motion is given, so only the
+        # hysteretic and travel states are integrated; no mass, hence no second_mode
+        Family(
+            "viscous_damper",
+            ("c0", "k0", "f0"),
+            _MOTION_COMMON + ("hysteresis",),
+            "velocity",
+            "force",
+            0,
+            ("velocity", "displacement"),
+            True,
+        ),
+        Family(
+            "boucwen_damper",
+            _BOUCWEN_DAMPER_PARAMS,
+            tuple(sorted((*_MOTION_COMMON, "bw_exponent"), key=EFFECTS.index)),
+            "displacement",
+            "force",
+            0,
+            ("displacement", "velocity"),
+            True,
         ),
     )
 }
@@ -623,6 +661,10 @@ def get_augmented(name: str) -> Model:
     key = "+".join([nominal, *effects])
     if key in _CACHE:
         return _CACHE[key]
+    if FAMILIES[nominal].motion:
+        from pipeline.models import effects_motion
+
+        return _CACHE.setdefault(key, effects_motion.get_motion(key))
     aug = _Augmented(key)
     readout = aug.family.readout
 
@@ -644,7 +686,14 @@ def get_augmented(name: str) -> Model:
 
 
 def states(
-    name: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    name: str,
+    params: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    *,
+    substeps: int = 1,
+    hold: str = "zoh",
+    **record,
 ) -> dict[str, np.ndarray]:
     """Every state trajectory of an augmented model (or of a bare family name: no effects).
 
@@ -658,8 +707,16 @@ def states(
     Returns
     -------
     ``{state: (..., N)}`` for the states of :data:`STATE_NAMES` and ``"acc"``, the (relative)
-    acceleration of the main mass; the output delay of ``sensor_delay`` applies to each.
+    acceleration of the main mass; the output delay of ``sensor_delay`` applies to each. A
+    motion-driven family gives its own states (:func:`pipeline.models.effects_motion.states`) and
+    takes the record's keywords (``input_kind``, ...).
     """
+    if FAMILIES[parse_name(name)[0]].motion:
+        from pipeline.models import effects_motion
+
+        return effects_motion.states(name, params, u, dt, substeps=substeps, hold=hold, **record)
+    if record:
+        raise TypeError(f"{name!r} is force-driven: it takes no record keywords ({', '.join(record)})")
     aug = _Augmented(name)
     return {
         st: aug.run(params, u, dt, substeps, hold, which) for which, st in enumerate((*STATE_NAMES, "acc"))
@@ -667,13 +724,23 @@ def states(
 
 
 def superset_simulate(
-    nominal: str, params: np.ndarray, u: np.ndarray, dt: float, *, substeps: int = 1, hold: str = "zoh"
+    nominal: str,
+    params: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    *,
+    substeps: int = 1,
+    hold: str = "zoh",
+    **record,
 ) -> np.ndarray:
     """The bare nominal model through the superset kernel: ``params (..., P_nominal)``.
 
     Used where the diagnosis needs the nominal and its states on one kernel (equal to the
-    registered nominal up to rounding, which :mod:`tests.test_effects` checks).
+    registered nominal up to rounding, which :mod:`tests.test_effects` checks). A motion-driven
+    family takes the record's keywords (``input_kind``, ...).
     """
+    if FAMILIES[nominal].motion:
+        return get_augmented(nominal).simulate(params, u, dt, substeps=substeps, hold=hold, **record)
     aug = _Augmented(nominal)
     return aug.run(params, u, dt, substeps, hold, aug.family.readout)
 
@@ -682,8 +749,16 @@ def superset_simulate(
 # the nominal's elastic scale (the priors of pipeline/diagnose/priors.py are built on it)
 
 
-def nominal_stiffness(nominal: str, params: np.ndarray) -> tuple[float, float]:
-    """``(k_ref, m_ref)`` of a nominal parameter vector: ``(k, m)``, ``(A, m)`` or ``(P2, 1)``."""
+def nominal_stiffness(
+    nominal: str, params: np.ndarray, *, x_rms: float | None = None, v_rms: float | None = None
+) -> tuple[float, float]:
+    """``(k_ref, m_ref)`` of a nominal parameter vector: ``(k, m)``, ``(A, m)`` or ``(P2, 1)``; for
+    a motion-driven family the secant stiffness of its force at the RMS motion ``x_rms``,
+    ``v_rms`` (:func:`pipeline.models.effects_motion.nominal_stiffness`)."""
+    if FAMILIES[nominal].motion:
+        from pipeline.models import effects_motion
+
+        return effects_motion.nominal_stiffness(nominal, params, x_rms=x_rms, v_rms=v_rms)
     p = dict(zip(FAMILIES[nominal].nominal_params, np.asarray(params, float), strict=True))
     if nominal == "linear":
         return float(p["k"]), float(p["m"])
