@@ -138,7 +138,9 @@ def test_switch_zero_gives_the_nominal_exactly(nominal):
 
 def test_derived_motion_and_states():
     v = random_velocity(500, 1.0, seed=7)
-    st = effects.states("viscous_damper+hysteresis", [1.0, 0.0, 0.0, 5.0, 100.0, 0.0], v, DT, input_kind="velocity")
+    st = effects.states(
+        "viscous_damper+hysteresis", [1.0, 0.0, 0.0, 5.0, 100.0, 0.0], v, DT, input_kind="velocity"
+    )
     np.testing.assert_array_equal(st["v"], v)  # the given channel is read as given
     t = np.arange(v.size) * DT
     assert abs(np.polyfit(t, st["x"], 1)[0]) < 1e-9  # the integrated displacement is detrended
@@ -154,7 +156,7 @@ def test_derived_motion_and_states():
     np.testing.assert_allclose(st2["v"][1:-1], 0.5 * (v[1:-1] + v[2:]), rtol=1e-9)
 
 
-def damper_dataset(truth: str, params: np.ndarray, *, n: int = 600, nsr: float = 2.0, seed: int = 0):
+def damper_dataset(truth: str, params: np.ndarray, *, n: int = 400, nsr: float = 2.0, seed: int = 0):
     """Three velocity levels of a motion-driven damper, noisy force."""
     rng = np.random.default_rng(seed)
     model = get_model(truth)
@@ -183,10 +185,11 @@ def test_priors_and_data_box_of_a_damper_record():
     assert scales.k_ref == pytest.approx((2.0 * scales.v_rms + 3.0 * scales.x_rms) / scales.x_rms)
     assert scales.m_ref == 1.0
     b = priors.effect_bounds("hysteresis", scales)
-    assert b["A_h"] == pytest.approx((-scales.k_ref, scales.k_ref))
+    assert scales.motion and b["A_h"] == pytest.approx((-10 * scales.k_ref, 10 * scales.k_ref))
 
 
-SMALL = dict(seeds=2, pop_size=16, generations=60, refit_generations=40, where_generations=15)
+#: small budgets (the nominal has three parameters) and one round: the verdict is the first effect
+SMALL = dict(seeds=2, pop_size=16, generations=40, refit_generations=30, where_generations=10, max_effects=1)
 #: the effects nearest a hysteretic loop (a static force-velocity curve, a lag) and the loop itself
 CANDIDATES = ["coulomb_friction", "quadratic_damping", "sensor_delay", "hysteresis"]
 

@@ -242,7 +242,9 @@ def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
     records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
     # a motion-driven model reads the record's input kind (displacement or velocity)
     kind = effects_motion.kind_kwargs(job.model, dataset.attrs["input_kind"])
-    data = DataConfig(kind="file", fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]), **kind)
+    data = DataConfig(
+        kind="file", fs=float(dataset.attrs["fs"]), n_samples=int(dataset.sizes["time"]), **kind
+    )
     seed = job.seed[0] if isinstance(job.seed, tuple) else int(job.seed)  # the key supplies the rest
     run = run_one(run_spec(job, records, data, root_seed=seed))
     return result_from_run(run.isel(run=0).assign_coords(experiment=[r[0] for r in records]), job)

@@ -30,6 +30,8 @@ class Scales:
     k_ref : the nominal's elastic stiffness (``k``, ``A`` or ``P2``; per unit mass for the valve).
     m_ref : its mass (1 for the valve).
     dt : sample interval.
+    motion : a motion-driven nominal (motion in, force out; ``k_ref`` is then its force's secant
+        stiffness at the RMS motion, :func:`pipeline.models.effects_motion.nominal_stiffness`).
     """
 
     x_rms: float
@@ -39,6 +41,7 @@ class Scales:
     k_ref: float
     m_ref: float
     dt: float
+    motion: bool = False
 
     @property
     def omega(self) -> float:
@@ -62,7 +65,10 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
     - ``mu2`` in ``[-0.1, 0.5]``, ``w2`` in ``[0.2, 5] omega`` capped at 60 % of the Nyquist
       frequency in rad/s (RK4 stays stable), ``zeta2`` in ``[0.005, 0.3]``;
     - ``gamma_h`` in ``[0.05, 50] / X^2`` and ``delta_h`` in ``+-50 / X^2`` (yield displacements
-      from about X / 7 to 4.5 X);
+      from about X / 7 to 4.5 X); on a motion-driven nominal ``A_h`` in ``+-10 k``: there ``k`` is
+      the secant of the whole force, and a damper's hysteretic force (an MR damper's yield force)
+      is most of it, reached within a yield displacement far below X, so its pre-yield stiffness
+      ``A_h`` is many secants (``+-k`` let the hysteretic force reach only ``k x_y``);
     - ``v_eps`` fixed at ``0.1 v_rms_min``.
     """
     X, V, k, m = scales.x_rms, scales.v_rms, abs(scales.k_ref), scales.m_ref
@@ -79,7 +85,7 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
         "sensor_delay": {"tau": (-10.0 * scales.dt, 10.0 * scales.dt)},
         "second_mode": {"mu2": (-0.1, 0.5), "w2": (0.2 * w, min(5.0 * w, nyq)), "zeta2": (0.005, 0.3)},
         "hysteresis": {
-            "A_h": (-k, k),
+            "A_h": (-10.0 * k, 10.0 * k) if scales.motion else (-k, k),
             "gamma_h": (0.05 / X**2, 50.0 / X**2),
             "delta_h": (-50.0 / X**2, 50.0 / X**2),
         },
@@ -160,4 +166,5 @@ def fit_scales(
         k_ref=k_ref,
         m_ref=m_ref,
         dt=dt,
+        motion=bool(motion),
     )

@@ -12,8 +12,13 @@ Nominal families (:data:`FAMILIES`)
 ``valve_linear``  eq. 18, ``u'' + P1 u' + P2 u = -P3 y''``, params ``[P1, P2, P3]``, base
                   acceleration in, relative acceleration ``u''`` out; every effect acts on the
                   relative motion ``u`` and is written per unit mass.
+``viscous_damper``, ``boucwen_damper``  motion in, force out (``F = c0 v + k0 x + f0``; the
+                  registered Bouc-Wen damper): the motion is given and only the hysteretic and
+                  travel states are integrated, by :mod:`pipeline.models.effects_motion` (its own
+                  superset force and kernel; ``motion=True`` in :data:`FAMILIES`). What follows
+                  is the force-driven kernel of the other three.
 
-One superset equation serves all three families and every combination of effects: with ``x`` the
+One superset equation serves all three force-driven families and every combination of effects: with ``x`` the
 (relative) displacement, ``v = x'``, ``z`` a hysteretic variable, ``s`` the travelled distance and
 ``w`` the relative displacement of a second mass,
 
@@ -246,7 +251,7 @@ FAMILIES: dict[str, Family] = {
         Family(
             "viscous_damper",
             ("c0", "k0", "f0"),
-            _MOTION_COMMON + ("hysteresis",),
+            (*_MOTION_COMMON, "hysteresis"),
             "velocity",
             "force",
             0,
