@@ -117,7 +117,8 @@ def effect_values(effect: str, sc: dict) -> dict:
     }[effect]
 
 
-CASES = [(nom, e) for nom, fam in effects.FAMILIES.items() for e in fam.effects]
+# the force-driven families (the motion-driven ones: tests/test_diagnose_damper.py)
+CASES = [(nom, e) for nom, fam in effects.FAMILIES.items() if not fam.motion for e in fam.effects]
 
 
 @pytest.mark.parametrize(("nominal", "effect"), CASES)
