@@ -32,6 +32,8 @@ class Scales:
     dt : sample interval.
     f_rms : largest RMS input over the experiments (``None``: not measured, the nominal's elastic
         force at one RMS displacement ``k_ref x_rms`` stands in for it).
+    motion : a motion-driven nominal (motion in, force out; ``k_ref`` is then its force's secant
+        stiffness at the RMS motion, :func:`pipeline.models.effects_motion.nominal_stiffness`).
     """
 
     x_rms: float
@@ -42,6 +44,7 @@ class Scales:
     m_ref: float
     dt: float
     f_rms: float | None = None
+    motion: bool = False
 
     @property
     def omega(self) -> float:
@@ -65,7 +68,10 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
     - ``mu2`` in ``[-0.1, 0.5]``, ``w2`` in ``[0.2, 5] omega`` capped at 60 % of the Nyquist
       frequency in rad/s (RK4 stays stable), ``zeta2`` in ``[0.005, 0.3]``;
     - ``gamma_h`` in ``[0.05, 50] / X^2`` and ``delta_h`` in ``+-50 / X^2`` (yield displacements
-      from about X / 7 to 4.5 X);
+      from about X / 7 to 4.5 X); on a motion-driven nominal ``A_h`` in ``+-10 k``: there ``k`` is
+      the secant of the whole force, and a damper's hysteretic force (an MR damper's yield force)
+      is most of it, reached within a yield displacement far below X, so its pre-yield stiffness
+      ``A_h`` is many secants (``+-k`` let the hysteretic force reach only ``k x_y``);
     - ``v_eps`` fixed at ``0.1 v_rms_min``;
     - ``kc`` (contact) in ``[-0.5, 10] k`` (a stop up to ten times the nominal's stiffness, or a
       spring going half slack past the gap), the upper end capped where the contact's frequency
@@ -90,7 +96,7 @@ def effect_bounds(effect: str, scales: Scales) -> dict[str, tuple[float, float]]
         "sensor_delay": {"tau": (-10.0 * scales.dt, 10.0 * scales.dt)},
         "second_mode": {"mu2": (-0.1, 0.5), "w2": (0.2 * w, min(5.0 * w, nyq)), "zeta2": (0.005, 0.3)},
         "hysteresis": {
-            "A_h": (-k, k),
+            "A_h": (-10.0 * k, 10.0 * k) if scales.motion else (-k, k),
             "gamma_h": (0.05 / X**2, 50.0 / X**2),
             "delta_h": (-50.0 / X**2, 50.0 / X**2),
         },
@@ -141,6 +147,7 @@ def fit_scales(
     *,
     substeps: int = 1,
     hold: str = "zoh",
+    **record,
 ) -> Scales:
     """Motion scales of the fitted nominal on every experiment's input (no output is read).
 
@@ -150,6 +157,7 @@ def fit_scales(
     params : its fitted vector.
     inputs : every experiment's input record (the held-out one included: only its input is used).
     dt, substeps, hold : as the fits.
+    record : a motion-driven family's record keywords (``input_kind``).
 
     Returns
     -------
@@ -161,11 +169,13 @@ def fit_scales(
     """
     x_rms, v_rms, travel = [], [], []
     for u in inputs:
-        st = effects.states(nominal, params, u, dt, substeps=substeps, hold=hold)
+        st = effects.states(nominal, params, u, dt, substeps=substeps, hold=hold, **record)
         x_rms.append(float(np.sqrt(np.mean(st["x"] ** 2))))
         v_rms.append(float(np.sqrt(np.mean(st["v"] ** 2))))
         travel.append(float(st["s"][-1]))
-    k_ref, m_ref = effects.nominal_stiffness(nominal, params)
+    # a motion-driven nominal's stiffness is its force's secant at the RMS motion
+    motion = dict(x_rms=max(x_rms), v_rms=max(v_rms)) if effects.FAMILIES[nominal].motion else {}
+    k_ref, m_ref = effects.nominal_stiffness(nominal, params, **motion)
     return Scales(
         x_rms=max(x_rms),
         v_rms=max(v_rms),
@@ -175,4 +185,5 @@ def fit_scales(
         m_ref=m_ref,
         dt=dt,
         f_rms=max(float(np.sqrt(np.mean(np.asarray(u, float) ** 2))) for u in inputs),
+        motion=bool(motion),
     )
