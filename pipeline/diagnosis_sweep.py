@@ -23,6 +23,7 @@ from pipeline.config import AppConfig, ConfigError
 from pipeline.data import experiment_arrays
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose.checks import check_diagnosable
+from pipeline.diagnose.core import Undecidable
 from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
 from pipeline.models import effects, effects_motion
 from pipeline.models.base import SELF_INTERPOLATED_HOLDS
@@ -241,9 +242,17 @@ def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None)
         fitter = StoreFitter(
             path, app, dataset, ex, generations=_max_generations(app), pop_size=app.de.pop_size
         )
-        result = diagnose(
-            dataset, app.model.name, app.diagnose.heldout, fit=fitter, seed=app.seed, **_diagnose_kwargs(app)
-        )
+        try:
+            result = diagnose(
+                dataset,
+                app.model.name,
+                app.diagnose.heldout,
+                fit=fitter,
+                seed=app.seed,
+                **_diagnose_kwargs(app),
+            )
+        except Undecidable as err:
+            raise ConfigError(f"{err} (the fits made so far are kept in {path})") from err
     result["seconds"] = time.perf_counter() - start
     result["fits_computed"] = fitter.n_fits
     (app.output_dir / "diagnosis.json").write_text(json.dumps(result, indent=2, default=float))

@@ -353,3 +353,22 @@ def test_a_correct_model_under_pink_noise_says_none():
     y = outputs["high"]
     spectral = gap.noise_floor(y, None, FS)["floor"]
     assert dg["gap"]["floor"] > 2.0 * spectral  # the floor the verdict used is not the spectral one
+
+
+def test_an_undefined_final_prediction_error_is_refused_by_name():
+    """One training experiment of a slow, smooth drive: the nominal's residual is a smooth misfit
+    whose lag-one autocorrelation leaves fewer effective samples than free parameters, so Akaike's
+    FPE is undefined. The diagnosis says so (it used to call every candidate diverged)."""
+    from pipeline.models import get_model
+
+    fs, n = 250.0, 400
+    t = np.arange(n) / fs
+    truth = get_model("linear+cubic_stiffness")
+    p = np.array([1.0, 20.0, 6680.0, CUBIC["k3"]])
+    ins, outs = {}, {}
+    for lab, a in (("mid", 6.0), ("high", 9.92)):
+        u = a * (np.sin(2 * np.pi * 0.7 * t) + 0.3 * np.sin(2 * np.pi * 1.9 * t))
+        ins[lab], outs[lab] = u, truth.simulate(p, u, 1 / fs, substeps=4)
+    ds = make_dataset(ins, outs, fs, "force", "displacement")
+    with pytest.raises(core.Undecidable, match=r"FPE on the one training experiment 'mid' is undefined"):
+        diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)

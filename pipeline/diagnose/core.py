@@ -31,8 +31,11 @@ independent jobs.
       other training experiments; with one training experiment, Akaike's final prediction error
       :math:`FPE = C\\,(N_{eff} + k) / (N_{eff} - k)` of the training cost ``C`` with ``k`` free
       parameters and :math:`N_{eff}` the sample count deflated by the residual's lag-one
-      autocorrelation. The floor of the criterion is the sum of the validation experiments' noise
-      floors (of the training experiment's floor for FPE). Each fold refit starts from its seed's
+      autocorrelation (refused by name when :math:`N_{eff} \\le k + 1`: a residual so smooth, as
+      on a quasi-static record, counts too few independent samples to charge ``k`` parameters;
+      two training experiments then decide by cross-validation). The floor of the criterion is
+      the sum of the validation experiments' noise floors (of the training experiment's floor for
+      FPE). Each fold refit starts from its seed's
       all-training fit (jittered, ``fold_generations``, polished): a local refinement, so the
       validation experiment only picks the basin it starts in, alike for every candidate;
    d. the candidate with the lowest criterion is **accepted** when the control's criterion is
@@ -528,13 +531,24 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
             live[g].crit[k] += float(m) if m is not None and np.isfinite(m) else float("inf")
     else:
         (lab, _u, y) = d.train_records[0]
-        for grp in live.values():
+        for name, grp in live.items():
             crit = []
             for res in grp.seeds:
                 r = y - d.predict(res, lab, grp.substeps)
-                n_eff = _n_eff(r)
                 k = grp.spec.n_free
-                crit.append(res.best_cost * (n_eff + k) / (n_eff - k) if n_eff > k else float("inf"))
+                if not np.all(np.isfinite(r)):
+                    crit.append(float("inf"))  # a diverged fit: the judge excludes it
+                    continue
+                n_eff = _n_eff(r)
+                if n_eff <= k + 1:
+                    # not a divergence: the criterion is undefined, and no choice can be made on it
+                    raise Undecidable(
+                        f"Akaike's FPE on the one training experiment {lab!r} is undefined: its "
+                        f"residual ({name}) is so smooth that it counts N_eff = {n_eff:.1f} "
+                        f"independent samples of {r.size}, not more than {k} free parameters + 1; "
+                        "give two or more training experiments (cross-validation across them)"
+                    )
+                crit.append(res.best_cost * (n_eff + k) / (n_eff - k))
             grp.crit = crit
 
 
@@ -543,6 +557,11 @@ def _floor_of(d: _Diagnosis, grp: _Group, label: str) -> float:
     u, y = {r[0]: (r[1], r[2]) for r in d.train_records}[label]
     p = d.predict(grp.best, label, grp.substeps)
     return gapmod.noise_floor(y, y - p, d.fs, input=u)["floor"] if np.all(np.isfinite(p)) else float("inf")
+
+
+class Undecidable(ValueError):
+    """The diagnosis found, after fitting, that its training criterion cannot decide (raised
+    with the reason and what to give instead; the fits made so far stay in the caller's store)."""
 
 
 def _n_eff(r: np.ndarray) -> float:
