@@ -398,6 +398,11 @@ def _model_config(tree: dict, key: str = "model") -> ModelConfig:
     return ModelConfig(name=name, param_names=tuple(model.param_names), module=str(module), **columns)
 
 
+def model_config(name: str) -> ModelConfig:
+    """The model ``conf/model/NAME.yaml`` describes, as ``model=NAME`` would compose it (no overrides)."""
+    return _model_config(_model_file(name))
+
+
 def _user_bounds(tree: dict, model: ModelConfig, overrides: list[str]) -> tuple[bool, ...]:
     """Per parameter, whether the user set its box: a ``model.params.NAME`` override (``.lower``,
     ``.upper`` or the whole entry) on the command line, or bounds other than those of

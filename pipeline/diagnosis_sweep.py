@@ -251,94 +251,160 @@ def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None)
     return result
 
 
-def run_blind_study(app: AppConfig, *, on_accept: Callable[[], None] | None = None) -> dict:
-    """Generate ``diagnose.datasets`` withheld-effect datasets, diagnose each without its label, and
-    score the lot: ``blind/`` tables (Markdown, CSV, JSON) and a confusion-matrix figure; each
-    dataset's fits in ``datasets/NNN/results.zarr`` beside its ``diagnosis.json``."""
+def _blind_tables(scores: dict, folder: Path, figure: Path, seconds: float):
+    """The blind study's ``blind/`` tables (Markdown, CSV, JSON) and its confusion figure; returns
+    the summary row (a DataFrame)."""
     import pandas as pd
 
-    from pipeline.diagnose.blind import confusion_table, run_blind
     from pipeline.plots import confusion_figure
     from pipeline.tables import write_table
 
-    _check_nominal(app, "the blind study")
-    d = app.diagnose
-    app.output_dir.mkdir(parents=True, exist_ok=True)
-    if on_accept is not None:
-        on_accept()
-    kwargs = _diagnose_kwargs(app)
-    state = {"i": 0}
-    with executor(app.cluster, [app.model.name]) as ex:
-
-        def fitter_for(dataset: xr.Dataset) -> StoreFitter:
-            folder = app.output_dir / "datasets" / f"{state['i']:03d}"
-            folder.mkdir(parents=True, exist_ok=True)
-            state["i"] += 1
-            return StoreFitter(
-                folder / app.store_name,
-                app,
-                dataset,
-                ex,
-                generations=_max_generations(app),
-                pop_size=app.de.pop_size,
-            )
-
-        def progress(i, label, diagnosis, seconds):
-            folder = app.output_dir / "datasets" / f"{i:03d}"
-            (folder / "diagnosis.json").write_text(
-                json.dumps({"truth": label, "diagnosis": diagnosis}, indent=2, default=float)
-            )
-            print(
-                f"[{i + 1}/{d.datasets}] hidden {label['effect']!r}: named {diagnosis['effect']!r} "
-                f"({seconds:.0f} s)",
-                flush=True,
-            )
-
-        out = run_blind(
-            d.datasets,
-            seed=app.seed,
-            fit_factory=fitter_for,
-            progress=progress,
-            dataset_kwargs={
-                "nominal": app.model.name,
-                "n_samples": d.blind_samples,
-                "nsr": d.blind_nsr,
-                "none_fraction": d.blind_none_fraction,
-                "heldout": d.heldout or "high",
-                **({"candidates": d.candidates} if d.candidates else {}),
-            },
-            **{k: v for k, v in kwargs.items() if k != "candidates"},
-        )
-    scores = out["scores"]
-    folder = app.output_dir / "blind"
-    folder.mkdir(exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True)
     (folder / "scores.json").write_text(json.dumps(scores, indent=2, default=float))
     confusion = pd.DataFrame(scores["confusion"]).T.fillna(0).astype(int)
     confusion.index.name = "truth"
     write_table(
         confusion, folder, "confusion", "rows: hidden effect; columns: the effect the diagnosis named"
     )
-    summary = pd.DataFrame(
-        [
-            {
-                k: scores[k]
-                for k in (
-                    "n",
-                    "top1_accuracy",
-                    "effect_accuracy",
-                    "false_positive_rate",
-                    "unknown_rate_on_none",
-                    "median_shrink_named",
-                )
-            }
-            | {"seconds": out["seconds"]}
-        ]
-    ).set_index("n")
+    keys = (
+        "n",
+        "top1_accuracy",
+        "effect_accuracy",
+        "false_positive_rate",
+        "unknown_rate_on_none",
+        "none_rate_on_none",
+        "median_shrink_named",
+    )
+    summary = pd.DataFrame([{k: scores[k] for k in keys} | {"seconds": seconds}]).set_index("n")
     write_table(summary, folder, "summary", "false positives: an effect named on a no-effect dataset")
     per_effect = pd.DataFrame(scores["per_effect"]).T
     per_effect.index.name = "truth"
     write_table(per_effect, folder, "per_effect")
-    confusion_figure(confusion, app.output_dir / "figures" / "blind_confusion.png")
-    print(confusion_table(scores))
+    confusion_figure(confusion, figure)
+    return summary
+
+
+def blind_nominals(app: AppConfig) -> tuple[str, ...]:
+    """The nominals of ``+sweep=blind``: ``diagnose.blind_nominals``, else ``model``'s alone;
+    refused before any work where the study has no truths for one."""
+    from pipeline.diagnose.truths import TRUTH_LABELS
+
+    names = tuple(app.diagnose.blind_nominals or (app.model.name,))
+    bad = [n for n in names if n not in TRUTH_LABELS]
+    if bad:
+        raise ConfigError(
+            f"diagnose.blind_nominals: no blind truths for {bad}; the study takes {', '.join(TRUTH_LABELS)}"
+        )
+    if len(set(names)) != len(names):
+        raise ConfigError(f"diagnose.blind_nominals repeats a nominal: {list(names)}")
+    return names
+
+
+def run_blind_study(app: AppConfig, *, on_accept: Callable[[], None] | None = None) -> dict:
+    """For each nominal of :func:`blind_nominals`: generate ``diagnose.datasets`` out-of-class
+    withheld-mechanism datasets (:mod:`pipeline.diagnose.truths`), diagnose each without its label,
+    and score the lot, in ``NOMINAL/`` of the output folder: ``blind/`` tables (Markdown, CSV,
+    JSON, rewritten after every dataset so a stopped study shows its figures so far) and
+    ``figures/blind_confusion.png``; each dataset's fits in ``datasets/NNN/results.zarr`` beside
+    its ``diagnosis.json``. Rerunning the command resumes every store. Returns ``{nominal: out}``
+    (:func:`pipeline.diagnose.blind.run_blind`)."""
+    from pipeline.config import model_config
+
+    # every nominal's model, hold and hidden mechanisms checked before anything is written
+    subs = []
+    for name in blind_nominals(app):
+        model = app.model if app.model.name == name else model_config(name)  # the user's box wins
+        sub = replace(app, model=model, output_dir=app.output_dir / name)
+        _check_nominal(sub, "the blind study")
+        hidden = _hideable(app.diagnose.candidates, name) if app.diagnose.candidates else None
+        subs.append((sub, hidden))
+    app.output_dir.mkdir(parents=True, exist_ok=True)
+    if on_accept is not None:
+        on_accept()
+    with executor(app.cluster, [sub.model.name for sub, _ in subs]) as ex:
+        return {sub.model.name: _blind_one(sub, ex, hidden) for sub, hidden in subs}
+
+
+def _blind_one(app: AppConfig, ex, hidden: list[str] | None) -> dict:
+    """One nominal's blind study in ``app.output_dir`` (see :func:`run_blind_study`); ``hidden``:
+    the mechanisms to hide (None: all the nominal's truths)."""
+    from pipeline.diagnose.blind import confusion_table, run_blind, score_blind
+    from pipeline.models import effects
+
+    d = app.diagnose
+    nominal = app.model.name
+    app.output_dir.mkdir(parents=True, exist_ok=True)
+    kwargs = _diagnose_kwargs(app)
+    state = {"i": 0}
+    done: list[dict] = []
+    start = time.perf_counter()
+
+    def fitter_for(dataset: xr.Dataset) -> StoreFitter:
+        folder = app.output_dir / "datasets" / f"{state['i']:03d}"
+        folder.mkdir(parents=True, exist_ok=True)
+        state["i"] += 1
+        return StoreFitter(
+            folder / app.store_name,
+            app,
+            dataset,
+            ex,
+            generations=_max_generations(app),
+            pop_size=app.de.pop_size,
+        )
+
+    def progress(i, label, diagnosis, seconds):
+        folder = app.output_dir / "datasets" / f"{i:03d}"
+        (folder / "diagnosis.json").write_text(
+            json.dumps({"truth": label, "diagnosis": diagnosis}, indent=2, default=float)
+        )
+        done.append({"truth": label["effect"], "diagnosis": diagnosis})
+        # the figures so far: a study stopped part way still reports what has finished
+        scores = score_blind(done, effects.FAMILIES[nominal].effects)
+        _blind_tables(
+            scores,
+            app.output_dir / "blind",
+            app.output_dir / "figures" / "blind_confusion.png",
+            time.perf_counter() - start,
+        )
+        print(
+            f"[{nominal} {i + 1}/{d.datasets}] hidden {label['effect']!r} ({label['law']}, "
+            f"{label['input']}, {label['noise']} noise): named {diagnosis['effect']!r} ({seconds:.0f} s)",
+            flush=True,
+        )
+
+    out = run_blind(
+        d.datasets,
+        seed=app.seed,
+        fit_factory=fitter_for,
+        progress=progress,
+        dataset_kwargs={
+            "nominal": nominal,
+            "n_samples": d.blind_samples,
+            "nsr": d.blind_nsr,
+            "none_fraction": d.blind_none_fraction,
+            "heldout": d.heldout or "high",
+            **({"candidates": hidden} if hidden else {}),
+        },
+        **{k: v for k, v in kwargs.items() if k != "candidates"},
+    )
+    summary = _blind_tables(
+        out["scores"],
+        app.output_dir / "blind",
+        app.output_dir / "figures" / "blind_confusion.png",
+        out["seconds"],
+    )
+    print(f"## {nominal}")
+    print(confusion_table(out["scores"]))
     print(summary.to_markdown())
     return out
+
+
+def _hideable(candidates, nominal: str) -> list[str]:
+    """The requested hidden mechanisms a ``nominal`` truth can hide (``diagnose.candidates`` serves
+    every nominal of the study)."""
+    from pipeline.diagnose.truths import TRUTH_LABELS
+
+    keep = [c for c in candidates if c in TRUTH_LABELS[nominal]]
+    if not keep:
+        raise ConfigError(f"diagnose.candidates={list(candidates)}: no {nominal} truth hides any of them")
+    return keep

@@ -193,6 +193,8 @@ class DiagnoseConfig:
     blind_samples: int = checked(1500, ge=10)
     blind_nsr: float = checked(2.0, ge=0, what="NSR")
     blind_none_fraction: float = checked(0.2, ge=0, le=1)
+    #: the nominals the blind study runs, each in its own folder (None: ``model``'s alone)
+    blind_nominals: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -1,18 +1,30 @@
-"""Blind tests of the diagnosis: datasets with one withheld effect (or none), and their scoring.
+"""Blind tests of the diagnosis: out-of-class datasets with one withheld mechanism (or none), and
+their scoring.
 
-Each dataset is the nominal truth (the reference parameters jittered by 10 %) plus at most one
-hidden effect at a random severity, excited by Gaussian white force at several input levels
-(default three, ``low``, ``mid``, ``high`` at 30, 60 and 100 % of the paper's 9.92 N RMS), with
-white measurement noise on the output. The truth is integrated with 8 RK4 substeps per sample (a
-closer stand-in for continuous time than the 1 substep the fits use), the input held over each
-sample as everywhere in the package. The diagnosis sees only the datasets; the labels (effect,
-severity, true parameters) are returned separately.
+Each dataset is a hidden truth of :mod:`pipeline.diagnose.truths` -- the nominal system (the
+reference parameters jittered by 10 %) plus at most one mechanism written with *other* equations
+than the effect library's, integrated by that module's own RK4 at 32 steps per sample from a
+continuous-time input -- at several input levels (default three, ``low``, ``mid``, ``high`` at 30,
+60 and 100 % of the paper's 9.92 N RMS). Per dataset the input is a random-phase multisine or a
+Butterworth-filtered Gaussian record (read through a cubic spline), band-limited at 25-50 Hz, and
+the measurement noise (2 % of each experiment's output RMS) white, AR(1) with a coefficient of
+0.5-0.9, or 1/f. The diagnosis sees only the sampled records; the labels (mechanism, law, severity,
+parameters, input and noise kinds) are returned separately. Nothing here calls the effect library's
+kernel: it provides only the vocabulary (which labels each nominal can name).
 
-Severities are drawn log-uniformly (equal weight per decade) in ranges relative to the truth's
-own motion on the ``high`` input (``X``, ``V`` RMS displacement and velocity, ``S`` travel, ``k``
-stiffness, ``omega`` natural frequency), :data:`SEVERITY`; each spans an effect from barely visible
-on the held-out ``high`` experiment above a 2 % noise-to-signal floor (a gap of a few times the
-floor) to obvious.
+Severities are drawn log-uniformly in ranges relative to the truth's motion on the held-out input
+(:data:`pipeline.diagnose.truths.SEVERITY`) and then kept visible: a first-order refit of the
+nominal's parameters to the training experiments (least squares on the truth's own parameter
+sensitivities) must leave, on the held-out experiment, a residual between ``visibility[0]`` and
+``visibility[1]`` times the noise RMS; a draw outside is scaled by 1.5 (up to 12 times). Mechanisms
+the library cannot express for a nominal (``contact``, ``input_deadzone`` before they joined it) are
+scored as correct when the diagnosis answers ``unknown``.
+
+Seed split
+----------
+The datasets of root seed ``s`` are ``SeedSequence((s, i))``. **Tuning seeds 1-99**: anything
+looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261222** (the
+default of ``conf/sweep/blind.yaml``): only for the reported figures, never for adjusting anything.
 
 Scoring (:func:`score_blind`): confusion matrix of the named effect against the truth, top-1
 accuracy, false-positive rate on the no-effect sets (an effect named where there is none), and the
@@ -28,81 +40,19 @@ import numpy as np
 import xarray as xr
 
 from pipeline.data import make_dataset
-from pipeline.models import effects, get_model
+from pipeline.diagnose import truths
+from pipeline.models import effects
 from pipeline.models.boucwen import REFERENCE as BOUCWEN_REFERENCE
 
-#: nominal truth per family (the paper's reference system; valve: near Table 5's low-level fit)
+#: nominal truth per family (the paper's reference system)
 TRUTH = {
     "linear": np.array([1.0, 20.0, 6680.0]),
     "boucwen": BOUCWEN_REFERENCE.copy(),
-    "valve_linear": np.array([5.42, 9687.0, 1.22]),
 }
-INPUT_RMS = {"linear": 9.92, "boucwen": 9.92, "valve_linear": 1.0}
-#: severity ranges (drawn log-uniformly) in the units of :func:`truth_effect`; the low ends leave a
-#: held-out gap of about two to five times a 2 % NSR floor, the high ends one of tens of percent
-SEVERITY = {
-    "coulomb_friction": (0.01, 0.25),
-    "cubic_stiffness": (0.02, 0.4),
-    "quadratic_stiffness": (0.015, 0.12),
-    "quadratic_damping": (0.03, 0.4),
-    "bw_exponent": (0.1, 0.8),
-    "linear_stiffness": (0.03, 0.4),
-    "stiffness_degradation": (0.03, 0.3),
-    "sensor_delay": (0.2, 2.5),
-    "second_mode": (0.02, 0.12),
-    "hysteresis": (0.05, 0.4),
-    "contact": (0.1, 1.0),
-    "input_deadzone": (0.035, 0.4),
-}
-
-
-def truth_effect(effect: str, severity: float, motion: Mapping[str, float], rng: np.random.Generator) -> dict:
-    """Physical parameters of an effect at ``severity`` for a truth with the given ``motion``.
-
-    ``motion`` holds ``X``, ``V``, ``S`` (RMS displacement, RMS velocity, final travel on the
-    ``high`` input), ``k``, ``m`` and ``omega`` of the nominal truth, and ``dt``. Severity means:
-
-    - ``coulomb_friction``: ``Fc = s k X`` (``v_eps = 0.02 V``, sharper than the diagnosis assumes);
-    - ``cubic_stiffness``: ``k3 = s k / X^2``;  ``quadratic_stiffness``: ``k2 = +-s k / X``;
-    - ``quadratic_damping``: ``c2 = s k X / V^2``;  ``linear_stiffness``: ``k = s A``;
-    - ``bw_exponent``: ``dn = +-s``;  ``stiffness_degradation``: ``kd = s / S``;
-    - ``sensor_delay``: ``tau = s dt``;  ``second_mode``: ``mu2 = s``, ``w2`` from 1.6 to 3 times
-      ``omega``, ``zeta2`` from 0.01 to 0.05;
-    - ``hysteresis``: ``A_h = s k``, yield displacement ``x_y`` from 0.7 to 1.5 ``X``, ``gamma_h``
-      from 0.3 to 0.7 of ``1 / x_y^2`` and ``delta_h`` the rest of it;
-    - ``contact``: ``kc = s k``, ``gap`` from 0.3 to 1 ``X`` on a random side;
-    - ``input_deadzone``: ``fd = s k X`` (the elastic force at one RMS displacement, about 0.8 of
-      the input's RMS here).
-    """
-    X, V, S, k, w, dt = (motion[key] for key in ("X", "V", "S", "k", "omega", "dt"))
-    sign = 1.0 if rng.random() < 0.5 else -1.0
-    if effect == "coulomb_friction":
-        return {"Fc": severity * k * X, "v_eps": 0.02 * V}
-    if effect == "cubic_stiffness":
-        return {"k3": severity * k / X**2}
-    if effect == "quadratic_stiffness":
-        return {"k2": sign * severity * k / X}
-    if effect == "quadratic_damping":
-        return {"c2": severity * k * X / V**2}
-    if effect == "bw_exponent":
-        return {"dn": sign * severity}
-    if effect == "linear_stiffness":
-        return {"k": severity * k}
-    if effect == "stiffness_degradation":
-        return {"kd": severity / S}
-    if effect == "sensor_delay":
-        return {"tau": severity * dt}
-    if effect == "second_mode":
-        return {"mu2": severity, "w2": rng.uniform(1.6, 3.0) * w, "zeta2": rng.uniform(0.01, 0.05)}
-    if effect == "hysteresis":
-        xy = rng.uniform(0.7, 1.5) * X
-        share = rng.uniform(0.3, 0.7)
-        return {"A_h": severity * k, "gamma_h": share / xy**2, "delta_h": (1.0 - share) / xy**2}
-    if effect == "contact":
-        return {"kc": severity * k, "gap": sign * rng.uniform(0.3, 1.0) * X}
-    if effect == "input_deadzone":
-        return {"fd": severity * k * X}
-    raise KeyError(f"unknown effect {effect!r}")
+INPUT_RMS = {"linear": 9.92, "boucwen": 9.92}
+#: the root seed of the reported figures; seeds 1-99 are for tuning (module docstring)
+SCORING_SEED = 20261222
+TUNING_SEEDS = range(1, 100)
 
 
 def _assign(n: int, candidates: Sequence[str], none_fraction: float, rng) -> list[str]:
@@ -112,6 +62,44 @@ def _assign(n: int, candidates: Sequence[str], none_fraction: float, rng) -> lis
     labels += [candidates[i % len(candidates)] for i in range(n - n_none)]
     order = rng.permutation(n)
     return [labels[i] for i in order]
+
+
+def _visibility(
+    effect: Mapping[str, np.ndarray],
+    jac: Mapping[str, np.ndarray],
+    sigma: Mapping[str, float],
+    heldout: str,
+) -> float:
+    """Held-out residual RMS over the noise RMS after a first-order refit of the nominal.
+
+    With ``d_e`` the effect's change of the output on experiment ``e``, ``J_e`` the nominal's
+    sensitivities there and ``sigma_e`` the noise RMS, ``delta = argmin sum_train |(d_e - J_e
+    delta) / sigma_e|^2`` and the result is ``rms(d_h - J_h delta) / sigma_h``.
+    """
+    train = [e for e in effect if e != heldout]
+    a = np.concatenate([jac[e] / sigma[e] for e in train])
+    b = np.concatenate([effect[e] / sigma[e] for e in train])
+    delta = np.linalg.lstsq(a, b, rcond=None)[0]
+    r = effect[heldout] - jac[heldout] @ delta
+    return float(np.sqrt(np.mean(r**2)) / sigma[heldout])
+
+
+def _sensitivities(
+    nominal: str,
+    theta: np.ndarray,
+    us: np.ndarray,
+    y0: np.ndarray,
+    dt: float,
+    substeps: int,
+    eps: float = 1e-5,
+) -> np.ndarray:
+    """``d y / d ln theta_j`` of the nominal truth (output ``y0`` at ``theta``) by forward differences."""
+    cols = []
+    for j in range(theta.size):
+        th = theta.copy()
+        th[j] *= 1.0 + eps
+        cols.append((truths.Truth(nominal, th).simulate_stages(us, y0.size, dt, substeps) - y0) / eps)
+    return np.column_stack(cols)
 
 
 def make_blind_datasets(
@@ -127,41 +115,58 @@ def make_blind_datasets(
     heldout: str = "high",
     fs: float = 250.0,
     jitter: float = 0.1,
-    truth_substeps: int = 8,
+    truth_substeps: int = 32,
+    input_kinds: Sequence[str] = ("multisine", "gaussian"),
+    noise_kinds: Sequence[str] = ("white", "ar1", "pink"),
+    band: tuple[float, float] = (25.0, 50.0),
+    visibility: tuple[float, float] = (2.0, 40.0),
 ) -> tuple[list[xr.Dataset], list[dict]]:
-    """Withheld-effect datasets and their labels.
+    """Out-of-class withheld-mechanism datasets and their labels.
 
     Parameters
     ----------
     n : number of datasets.
-    seed : root of every random stream (dataset ``i`` uses ``SeedSequence((seed, i))``).
-    nominal : the nominal family (its effects are the candidates).
-    candidates : effects to hide (default: all the family takes); they are dealt round-robin so
-        every effect appears about equally often.
+    seed : root of every random stream (dataset ``i`` uses ``SeedSequence((seed, i))``); see the
+        module docstring for which seeds are for tuning and which for scoring.
+    nominal : ``"linear"`` or ``"boucwen"``.
+    candidates : mechanisms to hide (default: every label of
+        :data:`pipeline.diagnose.truths.TRUTH_LABELS` for the nominal); dealt round-robin so every
+        one appears about equally often.
     n_samples : samples per experiment.
-    levels : ``{label: input RMS as a fraction of the family's reference RMS}``
-        (default low 0.3, mid 0.6, high 1.0).
+    levels : ``{label: input RMS as a fraction of the reference RMS}`` (default low 0.3, mid 0.6,
+        high 1.0).
     nsr : output noise-to-signal ratio in percent (eq. 16), each experiment scaled to its own output.
-    none_fraction : share of datasets without an effect.
+    none_fraction : share of datasets without a mechanism.
     heldout : the label the diagnosis should hold out (recorded in the labels).
     fs : sampling rate in Hz.
     jitter : relative standard deviation of the nominal truth around :data:`TRUTH`.
-    truth_substeps : RK4 substeps of the truth simulation.
+    truth_substeps : RK4 steps per sample of the truth simulation.
+    input_kinds : drawn per dataset among ``"multisine"`` and ``"gaussian"`` (filtered).
+    noise_kinds : drawn per dataset among ``"white"``, ``"ar1"`` (coefficient 0.5-0.9), ``"pink"``.
+    band : range of the input's upper band edge (Hz), drawn per dataset.
+    visibility : the accepted range of the held-out residual over the noise RMS after a
+        first-order refit of the nominal (:func:`_visibility`).
 
     Returns
     -------
     ``(datasets, labels)``: the datasets (layout of :mod:`pipeline.data`, attrs carry nothing about
-    the truth) and per dataset ``{"index", "effect", "severity", "params", "nominal_params",
-    "heldout", "nsr"}``.
+    the truth) and per dataset ``{"index", "effect", "law", "severity", "params", "nominal_params",
+    "heldout", "nsr", "input", "band_hz", "noise", "ar1", "visibility"}``.
     """
-    if nominal not in effects.FAMILIES:
-        raise ValueError(f"unknown nominal family {nominal!r}; known: {', '.join(effects.FAMILIES)}")
-    fam = effects.FAMILIES[nominal]
-    cand = list(fam.effects if candidates is None else candidates)
+    if nominal not in truths.TRUTH_LABELS:
+        raise ValueError(f"no blind truths for nominal {nominal!r}; known: {', '.join(truths.TRUTH_LABELS)}")
+    cand = list(truths.TRUTH_LABELS[nominal] if candidates is None else candidates)
+    bad = [c for c in cand if c not in truths.TRUTH_LABELS[nominal]]
+    if bad:
+        raise ValueError(f"no {nominal} truth hides {bad}; known: {', '.join(truths.TRUTH_LABELS[nominal])}")
     levels = dict(levels or {"low": 0.3, "mid": 0.6, "high": 1.0})
     if heldout not in levels:
         raise ValueError(f"heldout={heldout!r} is not one of the levels {list(levels)}")
+    fam = effects.FAMILIES[nominal]
+    names = truths.NOMINAL_PARAMS[nominal]
     dt = 1.0 / fs
+    ns = truth_substeps
+    t = np.arange(n_samples) * dt
     plan = _assign(n, cand, none_fraction, np.random.default_rng(np.random.SeedSequence((seed, n, 7))))
     datasets, labels = [], []
     for i, effect in enumerate(plan):
@@ -169,68 +174,91 @@ def make_blind_datasets(
         theta = TRUTH[nominal] * (1.0 + jitter * rng.standard_normal(TRUTH[nominal].size))
         if nominal == "boucwen":
             theta[3] = -abs(theta[3])  # keep beta's sign
-        inputs = {lab: rng.standard_normal(n_samples) * INPUT_RMS[nominal] * a for lab, a in levels.items()}
-        st = effects.states(nominal, theta, inputs[heldout], dt, substeps=truth_substeps)
-        k, m = effects.nominal_stiffness(nominal, theta)
-        motion = {
-            "X": float(np.sqrt(np.mean(st["x"] ** 2))),
-            "V": float(np.sqrt(np.mean(st["v"] ** 2))),
-            "S": float(st["s"][-1]),
-            "k": k,
-            "m": m,
-            "omega": float(np.sqrt(k / m)),
-            "dt": dt,
-        }
-        # a softening effect may let a rare large excursion escape: draw the severity again (the
-        # redraw is part of the dataset's own stream, so the set stays reproducible)
-        for _attempt in range(8):
-            if effect == "none":
-                severity, values = 0.0, {}
-                model = get_model(nominal)
-                params = theta
-            else:
-                lo, hi = SEVERITY[effect]
-                severity = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-                values = truth_effect(effect, severity, motion, rng)
-                model = get_model(f"{nominal}+{effect}")
-                params = np.concatenate([theta, [values[p] for p in effects.EFFECT_SPECS[effect].params]])
-            clean = {lab: model.simulate(params, u, dt, substeps=truth_substeps) for lab, u in inputs.items()}
-            if all(np.all(np.isfinite(c)) for c in clean.values()):
-                break
+        kind = str(rng.choice(list(input_kinds)))
+        top = float(rng.uniform(*band))
+        rms = {lab: INPUT_RMS[nominal] * a for lab, a in levels.items()}
+        if kind == "multisine":
+            cont = {lab: truths.multisine(n_samples, fs, r, (0.5, top), rng) for lab, r in rms.items()}
+        elif kind == "gaussian":
+            cont = {lab: truths.filtered_gaussian(n_samples, fs, r, top, rng) for lab, r in rms.items()}
         else:
-            raise RuntimeError(f"blind dataset {i} ({effect}) diverged at every severity drawn")
+            raise ValueError(f"unknown input kind {kind!r}; known: multisine, gaussian")
+        stages = {lab: truths.stage_values(u, n_samples, dt, ns) for lab, u in cont.items()}
+        inputs = {lab: u(t) for lab, u in cont.items()}
+        nom = truths.Truth(nominal, theta)
+        clean0 = {lab: nom.simulate_stages(us, n_samples, dt, ns) for lab, us in stages.items()}
+        if not all(np.all(np.isfinite(c)) for c in clean0.values()):
+            raise RuntimeError(f"blind dataset {i}: the nominal truth diverged")
+        sigma = {lab: (nsr / 100.0) * float(np.std(c)) for lab, c in clean0.items()}
+        motion = truths.motion_of(nominal, theta, clean0[heldout], inputs[heldout], dt)
+        law, values, severity, seen = "none", {}, 0.0, None
+        clean = clean0
+        if effect != "none":
+            jac = {lab: _sensitivities(nominal, theta, us, clean0[lab], dt, ns) for lab, us in stages.items()}
+            lo, hi = truths.SEVERITY[effect]
+            severity = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+            best = None
+            for _attempt in range(12):
+                law, values = truths.draw_mechanism(effect, severity, motion, nominal, rng)
+                truth = truths.Truth(nominal, theta, law, values)
+                out = {lab: truth.simulate_stages(us, n_samples, dt, ns) for lab, us in stages.items()}
+                if not all(np.all(np.isfinite(c)) for c in out.values()):
+                    severity /= 1.5  # a softening side may let a large excursion escape
+                    continue
+                seen = _visibility({lab: out[lab] - clean0[lab] for lab in out}, jac, sigma, heldout)
+                best = (law, values, severity, seen, out)
+                if seen < visibility[0]:
+                    severity *= 1.5
+                elif seen > visibility[1]:
+                    severity /= 1.5
+                else:
+                    break
+            if best is None:
+                raise RuntimeError(f"blind dataset {i} ({effect}) diverged at every severity drawn")
+            law, values, severity, seen, clean = best
+        noise = str(rng.choice(list(noise_kinds)))
+        phi = float(rng.uniform(0.5, 0.9))
         outputs = {
-            lab: c + rng.standard_normal(n_samples) * (nsr / 100.0) * float(np.std(c))
+            lab: c + truths.coloured_noise(noise, n_samples, rng, phi=phi) * (nsr / 100.0) * float(np.std(c))
             for lab, c in clean.items()
         }
-        ds = make_dataset(inputs, outputs, fs, fam.input_kind, fam.output_kind)
-        datasets.append(ds)
+        datasets.append(make_dataset(inputs, outputs, fs, fam.input_kind, fam.output_kind))
         labels.append(
             {
                 "index": i,
                 "effect": effect,
+                "law": law,
                 "severity": severity,
                 "params": {p: float(v) for p, v in values.items()},
-                "nominal_params": dict(zip(fam.nominal_params, map(float, theta), strict=True)),
+                "nominal_params": dict(zip(names, map(float, theta), strict=True)),
                 "heldout": heldout,
                 "nsr": nsr,
+                "input": kind,
+                "band_hz": top,
+                "noise": noise,
+                "ar1": phi if noise == "ar1" else None,
+                "visibility": seen,
             }
         )
     return datasets, labels
 
 
-def score_blind(results: Sequence[Mapping]) -> dict:
+def score_blind(results: Sequence[Mapping], expressible: Sequence[str] | None = None) -> dict:
     """Score diagnoses against their hidden truth.
 
     Parameters
     ----------
     results : ``[{"truth": effect or "none", "diagnosis": diagnosis dict}, ...]`` (a label dict
         with an ``"effect"`` key is accepted as ``truth`` too).
+    expressible : the effects the diagnosis could name (its library's, for the nominal); a hidden
+        mechanism outside them is answered correctly by ``unknown``. ``None``: every truth is
+        expressible.
 
     Returns
     -------
     ``{"n", "classes", "confusion" {truth: {named: count}}, "top1_accuracy", "effect_accuracy",
-    "false_positive_rate", "unknown_rate_on_none", "median_shrink_named", "per_effect"
+    "false_positive_rate", "unknown_rate_on_none", "none_rate_on_none", "median_shrink_named",
+    "per_effect"
     {truth: {"n", "correct", "median_shrink"}}}``. The false-positive rate is the share of no-effect
     datasets where an effect was named (``unknown`` is not a false positive but is counted in
     ``unknown_rate_on_none``); top-1 accuracy counts every dataset, ``none`` included.
@@ -248,11 +276,18 @@ def score_blind(results: Sequence[Mapping]) -> dict:
     for t, p in zip(truth, named, strict=True):
         confusion[t][p] += 1
     n = len(truth)
-    correct = [t == p for t, p in zip(truth, named, strict=True)]
+
+    def right(t: str, p: str) -> bool:
+        if expressible is not None and t not in effects.VERDICTS and t not in expressible:
+            return p == "unknown"
+        return t == p
+
+    correct = [right(t, p) for t, p in zip(truth, named, strict=True)]
     none_idx = [i for i, t in enumerate(truth) if t == "none"]
     eff_idx = [i for i, t in enumerate(truth) if t != "none"]
     fp = [named[i] not in effects.VERDICTS for i in none_idx]
     unk = [named[i] == "unknown" for i in none_idx]
+    nulls = [named[i] == "none" for i in none_idx]
     named_ok = [shrink[i] for i in eff_idx if correct[i] and shrink[i] is not None]
     per_effect = {}
     for t in sorted(set(truth)):
@@ -271,6 +306,7 @@ def score_blind(results: Sequence[Mapping]) -> dict:
         "effect_accuracy": float(np.mean([correct[i] for i in eff_idx])) if eff_idx else None,
         "false_positive_rate": float(np.mean(fp)) if fp else None,
         "unknown_rate_on_none": float(np.mean(unk)) if unk else None,
+        "none_rate_on_none": float(np.mean(nulls)) if nulls else None,
         "median_shrink_named": float(np.median(named_ok)) if named_ok else None,
         "per_effect": per_effect,
     }
@@ -321,6 +357,7 @@ def run_blind(
     t0 = time.perf_counter()
     datasets, labels = make_blind_datasets(n, seed=seed, **kw)
     nominal = kw.get("nominal", "linear")
+    expressible = effects.FAMILIES[nominal].effects
     results = []
     for i, (ds, lab) in enumerate(zip(datasets, labels, strict=True)):
         t1 = time.perf_counter()
@@ -329,4 +366,8 @@ def run_blind(
         results.append({"truth": lab["effect"], "label": lab, "diagnosis": dg, "seconds": dt})
         if progress is not None:
             progress(i, lab, dg, dt)
-    return {"scores": score_blind(results), "results": results, "seconds": time.perf_counter() - t0}
+    return {
+        "scores": score_blind(results, expressible),
+        "results": results,
+        "seconds": time.perf_counter() - t0,
+    }

@@ -1,9 +1,26 @@
 # @package _global_
-# Withheld-effect check of the diagnosis: datasets of the nominal truth plus one hidden effect at a
-# random severity (or none), diagnosed without their labels, then scored.
+# Out-of-class blind study of the diagnosis: for each nominal of diagnose.blind_nominals, datasets of
+# a hidden truth (the nominal plus one mechanism written with other equations than the effect
+# library's, or none; pipeline/diagnose/truths.py) on multisine or filtered-Gaussian inputs with
+# white, AR(1) or 1/f noise, diagnosed without their labels, then scored. Each nominal writes its own
+# folder: NOMINAL/blind/ (summary, confusion, per_effect tables), NOMINAL/figures/blind_confusion.png
+# and NOMINAL/datasets/NNN/ (results.zarr, diagnosis.json). Rerunning the command resumes it.
+#
+# Seed split: the datasets of root seed s are SeedSequence((s, i)).
+#   scoring seed 20261222 (the default below): the reported figures only; never tune on them;
+#   tuning seeds 1-99 (seed=N on the command line): anything looked at while developing or adjusting.
+#
+#   python -m pipeline +sweep=blind                                   # both nominals, scoring seed
+#   python -m pipeline +sweep=blind diagnose.blind_nominals=[boucwen]  # one nominal
+#   python -m pipeline +sweep=blind seed=3 diagnose.datasets=6         # a tuning run
 defaults:
   - override /model: linear
 
+seed: 20261222
+data:
+  # the truths' inputs are continuous (band-limited) signals sampled: straight lines between the
+  # samples are the nearer of the two holds the effect library takes
+  input_hold: linear
 sweep:
   name: blind
 diagnose:
@@ -19,3 +36,4 @@ diagnose:
   blind_samples: 1500
   blind_nsr: 2.0
   blind_none_fraction: 0.2
+  blind_nominals: [linear, boucwen]
