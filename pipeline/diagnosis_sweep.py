@@ -314,7 +314,9 @@ def run_blind_study(app: AppConfig, *, on_accept: Callable[[], None] | None = No
     subs = []
     for name in blind_nominals(app):
         model = app.model if app.model.name == name else model_config(name)  # the user's box wins
-        sub = replace(app, model=model, output_dir=app.output_dir / name)
+        # each nominal's stores are that nominal's alone: the list of nominals is not in their identity
+        alone = replace(app.diagnose, blind_nominals=None)
+        sub = replace(app, model=model, output_dir=app.output_dir / name, diagnose=alone)
         _check_nominal(sub, "the blind study")
         hidden = _hideable(app.diagnose.candidates, name) if app.diagnose.candidates else None
         subs.append((sub, hidden))

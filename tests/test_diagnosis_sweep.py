@@ -108,15 +108,15 @@ def test_blind_study_scores_its_datasets(tmp_path):
             "diagnose.blind_samples=400",
             "diagnose.candidates=[cubic_stiffness]",
             "diagnose.blind_none_fraction=0.5",
+            "diagnose.blind_nominals=[linear]",
         ],
         tmp_path,
     )
-    out = run_blind_study(app)
-    scores = json.loads((tmp_path / "blind" / "scores.json").read_text())
+    out = run_blind_study(app)["linear"]
+    root = tmp_path / "linear"  # each nominal of the study in its own folder
+    scores = json.loads((root / "blind" / "scores.json").read_text())
     assert scores["n"] == 2 and scores == json.loads(json.dumps(out["scores"], default=float))
-    assert (tmp_path / "blind" / "confusion.md").exists() and (
-        tmp_path / "figures" / "blind_confusion.png"
-    ).exists()
+    assert (root / "blind" / "confusion.md").exists() and (root / "figures" / "blind_confusion.png").exists()
     for i in range(2):
-        assert (tmp_path / "datasets" / f"{i:03d}" / "diagnosis.json").exists()
-        assert open_results(tmp_path / "datasets" / f"{i:03d}").sizes["run"] > 0
+        assert (root / "datasets" / f"{i:03d}" / "diagnosis.json").exists()
+        assert open_results(root / "datasets" / f"{i:03d}").sizes["run"] > 0
