@@ -51,7 +51,9 @@ def _reference(truth: truths.Truth, u, n: int, tau: float = 0.0) -> np.ndarray:
         return dy
 
     t_end = (n - 1) * DT
-    sol = solve_ivp(rhs, (0.0, t_end), np.zeros(5), method="DOP853", rtol=1e-11, atol=1e-14, dense_output=True)
+    sol = solve_ivp(
+        rhs, (0.0, t_end), np.zeros(5), method="DOP853", rtol=1e-11, atol=1e-14, dense_output=True
+    )
     t = np.arange(n) * DT - tau
     out = np.zeros(n)
     out[t >= 0] = sol.sol(t[t >= 0])[0]
@@ -131,7 +133,11 @@ def test_the_blind_truths_do_not_use_the_effect_library_kernel():
     assert not any(m and m.startswith("pipeline") for m in imported)
     # blind.py takes only the vocabulary from the effect library, and simulates nothing through it
     src = ast.parse(inspect.getsource(blind))
-    used = {n.attr for n in ast.walk(src) if isinstance(n, ast.Attribute) and getattr(n.value, "id", "") == "effects"}
+    used = {
+        n.attr
+        for n in ast.walk(src)
+        if isinstance(n, ast.Attribute) and getattr(n.value, "id", "") == "effects"
+    }
     assert used <= {"FAMILIES", "VERDICTS"}
     names = {n.id for n in ast.walk(src) if isinstance(n, ast.Name)}
     assert not names & {"get_model", "get_augmented", "superset_simulate"}
@@ -146,4 +152,7 @@ def test_a_mechanism_the_library_cannot_express_is_answered_by_unknown():
     s = blind.score_blind(res, expressible=("cubic_stiffness",))
     assert s["per_effect"]["contact"]["correct"] == 1 and s["top1_accuracy"] == pytest.approx(2 / 3)
     assert s["none_rate_on_none"] == 1.0 and s["false_positive_rate"] == 0.0
-    assert blind.score_blind(res, expressible=("cubic_stiffness", "contact"))["per_effect"]["contact"]["correct"] == 0
+    assert (
+        blind.score_blind(res, expressible=("cubic_stiffness", "contact"))["per_effect"]["contact"]["correct"]
+        == 0
+    )
