@@ -6,11 +6,18 @@ reference parameters jittered by 10 %) plus at most one mechanism written with *
 than the effect library's, integrated by that module's own RK4 at 32 steps per sample from a
 continuous-time input -- at several input levels (default three, ``low``, ``mid``, ``high`` at 30,
 60 and 100 % of the paper's 9.92 N RMS). Per dataset the input is a random-phase multisine or a
-Butterworth-filtered Gaussian record (read through a cubic spline), band-limited at 25-50 Hz, and
+Butterworth-filtered Gaussian record (read through a cubic spline), band-limited at 20-40 Hz
+(1.5-3 times the nominal's resonance near 13 Hz), and
 the measurement noise (2 % of each experiment's output RMS) white, AR(1) with a coefficient of
 0.5-0.9, or 1/f. The diagnosis sees only the sampled records; the labels (mechanism, law, severity,
 parameters, input and noise kinds) are returned separately. Nothing here calls the effect library's
 kernel: it provides only the vocabulary (which labels each nominal can name).
+
+The diagnosis reads the sampled input with the linear hold (``conf/sweep/blind.yaml``), which is
+not the continuous input: measured on tuning seeds, the nominal model at the truth's parameters
+misses a nominal truth by 0.01-0.035 % (eq. 8 MSE) and, refitted, by 0.002-0.008 %, 5-20 % of the
+0.04 % that a 2 % noise gives, mostly near the resonance and so whatever the band. This is part of
+being out of class (every record of a continuous input has it), not a hidden mechanism.
 
 Severities are drawn log-uniformly in ranges relative to the truth's motion on the held-out input
 (:data:`pipeline.diagnose.truths.SEVERITY`) and then kept visible: a first-order refit of the
@@ -118,7 +125,7 @@ def make_blind_datasets(
     truth_substeps: int = 32,
     input_kinds: Sequence[str] = ("multisine", "gaussian"),
     noise_kinds: Sequence[str] = ("white", "ar1", "pink"),
-    band: tuple[float, float] = (25.0, 50.0),
+    band: tuple[float, float] = (20.0, 40.0),
     visibility: tuple[float, float] = (2.0, 40.0),
 ) -> tuple[list[xr.Dataset], list[dict]]:
     """Out-of-class withheld-mechanism datasets and their labels.
@@ -143,7 +150,8 @@ def make_blind_datasets(
     truth_substeps : RK4 steps per sample of the truth simulation.
     input_kinds : drawn per dataset among ``"multisine"`` and ``"gaussian"`` (filtered).
     noise_kinds : drawn per dataset among ``"white"``, ``"ar1"`` (coefficient 0.5-0.9), ``"pink"``.
-    band : range of the input's upper band edge (Hz), drawn per dataset.
+    band : range of the input's upper band edge (Hz), drawn per dataset (the multisine starts at
+        0.5 Hz).
     visibility : the accepted range of the held-out residual over the noise RMS after a
         first-order refit of the nominal (:func:`_visibility`).
 
@@ -189,7 +197,8 @@ def make_blind_datasets(
         clean0 = {lab: nom.simulate_stages(us, n_samples, dt, ns) for lab, us in stages.items()}
         if not all(np.all(np.isfinite(c)) for c in clean0.values()):
             raise RuntimeError(f"blind dataset {i}: the nominal truth diverged")
-        sigma = {lab: (nsr / 100.0) * float(np.std(c)) for lab, c in clean0.items()}
+        # the noise RMS the visibility is measured against (noise-free sets: a 0.1 % floor)
+        sigma = {lab: (max(nsr, 0.1) / 100.0) * float(np.std(c)) for lab, c in clean0.items()}
         motion = truths.motion_of(nominal, theta, clean0[heldout], inputs[heldout], dt)
         law, values, severity, seen = "none", {}, 0.0, None
         clean = clean0
