@@ -460,7 +460,7 @@ def draw_mechanism(
     ``E`` (the energy its damper dissipates over the held-out record) and ``dt``. Severity ``s``:
 
     - ``coulomb_friction``: ``F_c = s k X``, ``F_s`` 1-1.5 ``F_c``, ``v_s`` 0.05-0.3 ``V``; Stribeck
-      ``v_e`` 0.3-1 % of ``V``; LuGre bristle deflection ``F_c / sigma_0`` 1-3 % of ``X``,
+      ``v_e`` 0.3-1 % of ``V``; LuGre bristle deflection ``F_c / sigma_0`` 3-6 % of ``X``,
       ``sigma_1`` 5-20 % of ``c``;
     - ``cubic_stiffness``: ``k_3 = s w k / X^2``, ``k_5 = s (1 - w) k / (5 X^4)``, ``w`` 0.3-1;
     - ``quadratic_stiffness``: ``K_2 = s k / X``, ``b`` 0.3-1 per ``X``, side +-1;
@@ -486,7 +486,8 @@ def draw_mechanism(
         base["Fs"] = base["Fc"] * rng.uniform(1.0, 1.5)
         if rng.random() < 0.5:
             return "stribeck", {**base, "ve": rng.uniform(0.003, 0.01) * V}
-        s0 = base["Fc"] / (rng.uniform(0.01, 0.03) * X)
+        # pre-sliding deflection 3-6 % of X: stiffer bristles would need a finer step than 32 per sample
+        s0 = base["Fc"] / (rng.uniform(0.03, 0.06) * X)
         return "lugre", {**base, "sigma0": s0, "sigma1": rng.uniform(0.05, 0.2) * c}
     if label == "cubic_stiffness":
         w = rng.uniform(0.3, 1.0)
