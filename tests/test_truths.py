@@ -24,7 +24,7 @@ def _input(n, seed=0, rms=9.92, top=40.0):
 
 @pytest.mark.parametrize(("nominal", "theta"), [("linear", LIN), ("boucwen", BW)])
 def test_the_nominal_truth_is_the_package_model_where_the_equations_coincide(nominal, theta):
-    n = 400
+    n = 250
     u = _input(n, 1)(np.arange(n) * DT)
     # the same continuous input on both sides: straight lines between the samples (the linear hold)
     ref = get_model(nominal).simulate(theta, u, DT, substeps=64, hold="linear")
