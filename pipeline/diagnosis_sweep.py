@@ -251,7 +251,24 @@ def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None)
     return result
 
 
-def _blind_tables(scores: dict, folder: Path, figure: Path, seconds: float):
+def _by_condition(results: list[dict], expressible) -> list[dict]:
+    """Scores of the datasets of each noise kind and each input kind (rows of ``by_condition``)."""
+    from pipeline.diagnose.blind import score_blind
+
+    rows = []
+    for key in ("noise", "input"):
+        for kind in sorted({r["label"][key] for r in results}):
+            part = [r for r in results if r["label"][key] == kind]
+            s = score_blind(part, expressible)
+            rows.append(
+                {"condition": f"{key}={kind}"}
+                | {k: s[k] for k in ("n", "top1_accuracy", "none_rate_on_none", "false_positive_rate")}
+                | {"median_shrink_named": s["median_shrink_named"]}
+            )
+    return rows
+
+
+def _blind_tables(scores: dict, folder: Path, figure: Path, seconds: float, by_condition: list[dict]):
     """The blind study's ``blind/`` tables (Markdown, CSV, JSON) and its confusion figure; returns
     the summary row (a DataFrame)."""
     import pandas as pd
@@ -280,6 +297,12 @@ def _blind_tables(scores: dict, folder: Path, figure: Path, seconds: float):
     per_effect = pd.DataFrame(scores["per_effect"]).T
     per_effect.index.name = "truth"
     write_table(per_effect, folder, "per_effect")
+    write_table(
+        pd.DataFrame(by_condition).set_index("condition"),
+        folder,
+        "by_condition",
+        "the same scores on the datasets of each noise kind and each input kind",
+    )
     confusion_figure(confusion, figure)
     return summary
 
@@ -359,14 +382,15 @@ def _blind_one(app: AppConfig, ex, hidden: list[str] | None) -> dict:
         (folder / "diagnosis.json").write_text(
             json.dumps({"truth": label, "diagnosis": diagnosis}, indent=2, default=float)
         )
-        done.append({"truth": label["effect"], "diagnosis": diagnosis})
+        done.append({"truth": label["effect"], "label": label, "diagnosis": diagnosis})
         # the figures so far: a study stopped part way still reports what has finished
-        scores = score_blind(done, effects.FAMILIES[nominal].effects)
+        expressible = effects.FAMILIES[nominal].effects
         _blind_tables(
-            scores,
+            score_blind(done, expressible),
             app.output_dir / "blind",
             app.output_dir / "figures" / "blind_confusion.png",
             time.perf_counter() - start,
+            _by_condition(done, expressible),
         )
         print(
             f"[{nominal} {i + 1}/{d.datasets}] hidden {label['effect']!r} ({label['law']}, "
@@ -394,6 +418,7 @@ def _blind_one(app: AppConfig, ex, hidden: list[str] | None) -> dict:
         app.output_dir / "blind",
         app.output_dir / "figures" / "blind_confusion.png",
         out["seconds"],
+        _by_condition(out["results"], effects.FAMILIES[nominal].effects),
     )
     print(f"## {nominal}")
     print(confusion_table(out["scores"]))
