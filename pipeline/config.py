@@ -21,6 +21,7 @@ import math
 import re
 import types
 import typing
+from collections.abc import Sequence
 from dataclasses import MISSING, Field, dataclass, field, fields, is_dataclass, make_dataclass, replace
 from pathlib import Path
 from typing import Any, Union
@@ -463,7 +464,9 @@ def _repeats(values: tuple) -> list:
     return sorted({v for i, v in enumerate(values) if v in values[:i]}, key=str)
 
 
-def _study_configs(sweep: dict, base_de: DEConfig, de_from_command_line: bool) -> tuple[StudyConfig, ...]:
+def _study_configs(
+    sweep: dict, base_de: DEConfig, de_on_command_line: frozenset[str] | None
+) -> tuple[StudyConfig, ...]:
     studies = sweep.get("studies") or {}
     if not studies:
         raise ConfigError(f"sweep {sweep['name']!r} defines no studies")
@@ -477,9 +480,11 @@ def _study_configs(sweep: dict, base_de: DEConfig, de_from_command_line: bool) -
         if seeds < 1:
             raise ConfigError(f"{seeds_key} must be >= 1; got {seeds}")
         de = base_de
-        # a study's own DE settings give way to DE settings given on the command line
-        if s.get("de") and not de_from_command_line:
-            de = _de_config(_patched(base_de, s["de"]), f"{key}.de")
+        # a study's own DE settings give way to the command line's, key by key (`de.polish=true`
+        # keeps the study's population and generations); a whole preset (`de=paper`) replaces them all
+        patch = {k: v for k, v in (s.get("de") or {}).items() if k not in (de_on_command_line or ())}
+        if patch and de_on_command_line is not None:
+            de = _de_config(_patched(base_de, patch), f"{key}.de")
         settings = tuple(
             (str(k), _de_config(_patched(base_de, v), f"{key}.settings.{k}"))
             for k, v in (s.get("settings") or {}).items()
@@ -509,6 +514,14 @@ def _study_configs(sweep: dict, base_de: DEConfig, de_from_command_line: bool) -
             raise ConfigError(f"{key} defines no fits")
         out.append(study)
     return tuple(out)
+
+
+def _de_keys_on_command_line(overrides: Sequence[str]) -> frozenset[str] | None:
+    """The DE keys the command line sets (``de.KEY=V``); None when it picks a preset (``de=NAME``)."""
+    keys = [o.lstrip("+~").split("=")[0] for o in overrides]
+    if "de" in keys:
+        return None
+    return frozenset(k.split(".", 1)[1] for k in keys if k.startswith("de."))
 
 
 def _patched(base: DEConfig, patch: dict) -> dict:
@@ -587,13 +600,13 @@ def from_hydra(
     except OmegaConfBaseException as err:
         raise ConfigError(describe(err)) from None
     de = _de_config(tree["de"])
-    de_from_command_line = any(o.lstrip("+~").split("=")[0].split(".")[0] == "de" for o in overrides)
+    de_on_command_line = _de_keys_on_command_line(overrides)
     sweep = diagnose = None
     if tree.get("sweep") is not None and tree["sweep"]["name"] in DIAGNOSIS_SWEEPS:
         sweep = SweepConfig(tree["sweep"]["name"], ())
         diagnose = _diagnose_config(tree.get("diagnose") or {}, tree["sweep"])
     elif tree.get("sweep") is not None:
-        sweep = SweepConfig(tree["sweep"]["name"], _study_configs(tree["sweep"], de, de_from_command_line))
+        sweep = SweepConfig(tree["sweep"]["name"], _study_configs(tree["sweep"], de, de_on_command_line))
     model = _model_config(tree["model"])
     model = replace(model, user_bounds=_user_bounds(tree["model"], model, overrides))
     return AppConfig(
