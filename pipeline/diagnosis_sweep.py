@@ -26,7 +26,6 @@ from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.core import Undecidable
 from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
 from pipeline.models import effects, effects_motion
-from pipeline.models.base import SELF_INTERPOLATED_HOLDS
 from pipeline.runner import RunSpec
 from pipeline.schema import DATA_VARIABLES, FINISHED, VARIABLES, spec_coords, string_array
 from pipeline.store import ResultsStore, check_identity, writer_lock
@@ -159,12 +158,6 @@ def _check_nominal(app: AppConfig, what: str) -> None:
     if app.model.name not in effects.FAMILIES:
         raise ConfigError(
             f"model={app.model.name!r} has no effect library; {what} takes {', '.join(effects.FAMILIES)}"
-        )
-    holds = SELF_INTERPOLATED_HOLDS  # the effect library's superset kernel interpolates its input itself
-    if app.data.input_hold not in holds:
-        raise ConfigError(
-            f"data.input_hold={app.data.input_hold!r}: {what}'s effect models take {' or '.join(holds)} "
-            "(the band-limited hold is not in the effect library yet; linear is the nearest)"
         )
 
 

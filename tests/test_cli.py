@@ -68,10 +68,9 @@ CLI_REFUSALS = [
             "data.path=pyproject.toml",
             "model=linear",
             "diagnose.heldout=x",
-            "data.input_hold=bandlimited",
+            "data.input_hold=spline",
         ],
-        "error: data.input_hold='bandlimited': the diagnosis's effect models take zoh or linear "
-        "(the band-limited hold is not in the effect library yet; linear is the nearest)",
+        "error: data.input_hold='spline' is not one of zoh, linear, bandlimited",
     ),
 ]
 

@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 from scipy.integrate import solve_ivp
 
-from pipeline.models import _kernels, boucwen, get_model, model_names
+from pipeline.models import _kernels, boucwen, effects, get_model, model_names
 from pipeline.models.base import mse
 from pipeline.models.inputs import HOLDS, bandlimited_grid, channel_inputs
 
@@ -186,3 +186,49 @@ def test_boucwen_readouts_and_holds(force):
             ours = boucwen.simulate(p, force, DT, hold=hold, output_kind=kind)
             theirs = general.simulate(gp, force, DT, hold=hold, output_kind=kind)
             assert np.max(np.abs(ours - theirs)) <= 1e-10 * np.max(np.abs(theirs)), (hold, kind)
+
+
+@pytest.mark.parametrize("nominal", sorted(effects.FAMILIES))
+def test_every_diagnosis_nominal_takes_every_hold(nominal):
+    """The effect library's superset kernel, an effect switched off, is its nominal family under
+    every hold (the registered family's own kernel), and the holds differ."""
+    model = get_model(nominal)
+    lo, hi = _box(nominal)
+    p = np.sqrt(lo * hi) if np.all(lo > 0) else 0.5 * (lo + hi)
+    u = np.sin(np.arange(300) * 0.05) + 0.3 * np.sin(np.arange(300) * 0.31)
+    record = {"input_kind": "displacement"} if effects.FAMILIES[nominal].motion else {}
+    if record:
+        u = 0.02 * u
+    augmented = get_model(f"{nominal}+cubic_stiffness")
+    outs = {}
+    for h in HOLDS:
+        want = model.simulate(p, u, 0.01, substeps=2, hold=h, **record)
+        outs[h] = augmented.simulate(np.append(p, 0.0), u, 0.01, substeps=2, hold=h, **record)
+        assert_allclose(outs[h], want, rtol=0, atol=1e-10 * np.max(np.abs(want)), err_msg=h)
+    assert mse(outs["linear"], outs["bandlimited"]) > 1e-8
+
+
+def test_effect_kernel_under_the_bandlimited_hold_simulates_the_continuous_input():
+    """A Duffing oscillator (linear + cubic_stiffness, k3 x^3 at 30 % of k x) driven by a known
+    continuous multisine, against DOP853 on the continuous input: the band-limited hold within
+    RK4's error, the linear hold far from it."""
+    n, p = 600, np.array([1.0, 20.0, 6680.0])
+    rng = np.random.default_rng(5)
+    u, _ = sines(rng.uniform(0.02, 0.6, 8) * 0.5 / DT, rng.uniform(5, 10, 8), rng.uniform(0, 6, 8))
+    t = np.arange(n) * DT
+    x_rms = np.std(get_model("linear").simulate(p, u(t), DT, substeps=4, hold="bandlimited"))
+    k3 = 0.3 * p[2] / x_rms**2
+    sol = solve_ivp(
+        lambda s, y: [y[1], (u(s)[0] - p[1] * y[1] - p[2] * y[0] - k3 * y[0] ** 3) / p[0]],
+        (0.0, n * DT),
+        [0.0, 0.0],
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-13,
+        dense_output=True,
+    )
+    exact = sol.sol(t)[0]
+    model = get_model("linear+cubic_stiffness")
+    edge = slice(100, -20)  # the record's start and end are reconstructed less well
+    err = {h: mse(exact[edge], model.simulate([*p, k3], u(t), DT, substeps=4, hold=h)[edge]) for h in HOLDS}
+    assert err["bandlimited"] < 1e-5 and err["linear"] > 100 * err["bandlimited"], err

@@ -25,8 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.models import _kernels
-from pipeline.models.inputs import DERIVABLE, HOLDS, channel_inputs
-from pipeline.models.inputs import check_hold as check_hold_name
+from pipeline.models.inputs import DERIVABLE, HOLDS, channel_inputs, check_hold
 from pipeline.models.integrate import MODE_SIMULATE, MODE_SSE, MODE_WEIGHTED_SSE, build_kernel
 
 __all__ = [
@@ -34,8 +33,6 @@ __all__ = [
     "Family",
     "Model",
     "Prepared",
-    "check_hold",
-    "check_hold_name",
     "check_params",
     "check_signal",
     "check_step",
@@ -64,29 +61,6 @@ def check_signal(name: str, x: np.ndarray, n: int | None = None) -> np.ndarray:
         bad = int(np.flatnonzero(~np.isfinite(arr))[0])
         raise ValueError(f"{name} contains NaN or inf (first at sample {bad}: {arr[bad]})")
     return arr
-
-
-#: hold codes of kernels that interpolate the input themselves (the superset kernel of
-#: :mod:`pipeline.models.effects`); every family of :func:`family` takes every hold of :data:`HOLDS`
-_SELF_INTERPOLATED = {"zoh": 0, "linear": 1}
-#: the holds a kernel that interpolates its input itself takes (the effect library's superset kernel)
-SELF_INTERPOLATED_HOLDS = tuple(_SELF_INTERPOLATED)
-
-
-def check_hold(hold: str) -> int:
-    """The code of ``hold`` for a kernel that interpolates its input itself (0 zero-order, 1 linear).
-
-    Such a kernel cannot take ``"bandlimited"``; families built with :func:`family` read prepared
-    stage inputs instead (:func:`pipeline.models.inputs.channel_inputs`) and take every hold.
-    """
-    check_hold_name(hold)
-    if hold not in _SELF_INTERPOLATED:
-        raise ValueError(
-            f"input hold {hold!r} is not one of {', '.join(_SELF_INTERPOLATED)} for this kernel "
-            "(it interpolates its input itself; prepare the input with "
-            "pipeline.models.inputs.channel_inputs to take every hold)"
-        )
-    return _SELF_INTERPOLATED[hold]
 
 
 def check_step(dt: float, substeps: int) -> tuple[float, int]:
@@ -477,7 +451,7 @@ class Family:
         u = check_signal("u", u)
         n = u.shape[0]
         dt, substeps = check_step(dt, substeps)
-        hold = check_hold_name(hold)
+        hold = check_hold(hold)
         input_kind = self.input_kinds[0] if input_kind is None else input_kind
         output_kind = self.output_kinds[0] if output_kind is None else output_kind
         extra = {str(k): check_signal(str(k), v, n) for k, v in (channels or {}).items()}

@@ -37,9 +37,9 @@ One superset equation serves all three force-driven families and every combinati
 
 primes meaning "per unit mass" (divided by ``m``; the valve model is per unit mass already). The
 force-driven families have ``g = 1/m``, ``h = 0``; the valve ``g = h = -P3`` (so ``x'' - h f`` is
-the absolute acceleration of the mass). Integration is classical RK4 from a zero state with the
-input held over each sample (zero-order hold, ``hold="zoh"``, the default) or interpolated
-linearly between samples (``hold="linear"``), like the generic models of the package.
+the absolute acceleration of the mass). Integration is classical RK4 from a zero state, the input
+at every RK4 stage time given by any input hold of the package (zero-order, the default; linear;
+band-limited), prepared once by :func:`pipeline.models.inputs.channel_inputs` as for every family.
 
 Effects (:data:`EFFECTS`; the switch parameter first)
 -----------------------------------------------------
@@ -114,9 +114,9 @@ Effects (:data:`EFFECTS`; the switch parameter first)
     response to a Coulomb term ``-sign(v)``. The kink is in the input, not in a state: under the
     zero-order hold the input is constant over each sample and the dead-zone applies to the
     held value, so RK4 sees a smooth right-hand side (one substep matches a DOP853 reference to
-    4e-5 % of the output's variance). Under the linear hold it is applied at each RK4 stage, and
-    the ramp crosses ``+-fd`` inside a step, a kink in time the stages do not resolve: with ``fd``
-    at 0.4 input RMS, 0.25 % at one substep, 2e-4 % at four, 4e-5 % at eight
+    4e-5 % of the output's variance). Under the linear and band-limited holds it is applied at each
+    RK4 stage, and the ramp crosses ``+-fd`` inside a step, a kink in time the stages do not
+    resolve: with ``fd`` at 0.4 input RMS, 0.25 % at one substep, 2e-4 % at four, 4e-5 % at eight
     (``tests/test_effects_contact.py``). Not smoothed: a smoothing narrow enough to keep the
     dead-zone's shape would not be resolved by the stages either; the diagnosis's step check
     (each fit against twice its substeps) raises the substeps where the difference matters.
@@ -146,6 +146,7 @@ measured.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -154,8 +155,9 @@ from numba import njit
 
 from pipeline.models import _kernels
 from pipeline.models._kernels import DIVERGED, FASTMATH
-from pipeline.models.base import Model, check_hold, check_params, check_signal, check_step, mse_from_sse
+from pipeline.models.base import Model, check_params, check_signal, check_step, mse_from_sse
 from pipeline.models.boucwen_damper import PARAM_NAMES as _BOUCWEN_DAMPER_PARAMS
+from pipeline.models.inputs import channel_inputs, check_hold
 
 #: the effect vocabulary (DESIGN.md section 2), in the canonical order of augmented model names
 EFFECTS = (
@@ -438,7 +440,7 @@ def _rhs(x, v, z, s, w, wd, f, q, m, general_n, extra):
 
 
 @njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n, extra):
+def _simulate(q, u, st, dt, substeps, which, out, dead_at, general_n, extra):
     n_members = q.shape[1]
     n_samples = u.shape[0]
     h = dt / substeps
@@ -466,12 +468,12 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n, extra):
                 out[i, m] = _state(x[m], v[m], z[m], s[m], w[m], wd[m], which)
         if i == n_samples - 1:
             break
-        # hold 1: the input interpolated linearly between samples, each RK4 stage at its own time
-        slope = (u[i + 1] - f) / substeps if hold == 1 else 0.0
         for sub in range(substeps):
-            f0 = f + sub * slope
-            fm = f0 + 0.5 * slope
-            f1 = f0 + slope
+            # the input at the step's start, midpoint and end (st: the hold's stage values)
+            k = i * substeps + sub
+            f0 = st[k, 0]
+            fm = st[k, 1]
+            f1 = st[k, 2]
             for m in range(n_members):
                 x0, v0, z0, s0, w0, d0 = x[m], v[m], z[m], s[m], w[m], wd[m]
                 k1 = _rhs(x0, v0, z0, s0, w0, d0, f0, q, m, general_n, extra)
@@ -564,31 +566,32 @@ def _simulate(q, u, dt, substeps, hold, which, out, dead_at, general_n, extra):
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def effects_simulate(q, u, dt, substeps, hold, which, out, dead_at):
+def effects_simulate(q, u, st, dt, substeps, which, out, dead_at):
     """Superset kernel with n = 2 (vectorised). ``q`` is the (23, S) table, ``out`` (N, S).
 
-    ``hold`` 0 holds the input over each sample, 1 interpolates it linearly; ``which`` selects the
+    ``u (N,)`` is the input at the samples, ``st (K, 3)`` at each RK4 step's start, midpoint and end
+    (``K = (N - 1) substeps``, :func:`pipeline.models.inputs.channel_inputs`); ``which`` selects the
     output: state 0-5 (:data:`STATE_NAMES`) or 6, the (relative) acceleration.
     """
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False, False)
+    _simulate(q, u, st, dt, substeps, which, out, dead_at, False, False)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def effects_simulate_extra(q, u, dt, substeps, hold, which, out, dead_at):
+def effects_simulate_extra(q, u, st, dt, substeps, which, out, dead_at):
     """Superset kernel with n = 2 and the contact and input dead-zone terms (rows 19-22)."""
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, False, True)
+    _simulate(q, u, st, dt, substeps, which, out, dead_at, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def effects_simulate_general_n(q, u, dt, substeps, hold, which, out, dead_at):
+def effects_simulate_general_n(q, u, st, dt, substeps, which, out, dead_at):
     """Superset kernel with a free Bouc-Wen exponent (scalar: ``pow`` does not vectorise)."""
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True, False)
+    _simulate(q, u, st, dt, substeps, which, out, dead_at, True, False)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def effects_simulate_general_n_extra(q, u, dt, substeps, hold, which, out, dead_at):
+def effects_simulate_general_n_extra(q, u, st, dt, substeps, which, out, dead_at):
     """Superset kernel with a free Bouc-Wen exponent, the contact and the input dead-zone."""
-    _simulate(q, u, dt, substeps, hold, which, out, dead_at, True, True)
+    _simulate(q, u, st, dt, substeps, which, out, dead_at, True, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -703,6 +706,15 @@ def param_names(nominal: str, effects: tuple[str, ...] | list[str] = ()) -> tupl
     return tuple(names)
 
 
+@functools.lru_cache(maxsize=8)
+def _stage_inputs(u_bytes: bytes, dt: float, substeps: int, hold: str) -> np.ndarray:
+    """The input at the RK4 stage times, once per record: a fit evaluates the same input every
+    generation, and the band-limited reconstruction costs about 40 % of one population's simulation."""
+    st = channel_inputs(np.frombuffer(u_bytes, dtype=float), dt, substeps, hold)[1]
+    st.setflags(write=False)
+    return st
+
+
 class _Augmented:
     """Callable pieces of one augmented model (kept as a plain class so models pickle by name)."""
 
@@ -727,7 +739,7 @@ class _Augmented:
         flat, lead = check_params(params, len(self.names))
         u = check_signal("u", u)
         dt, substeps = check_step(dt, substeps)
-        hold_code = check_hold(hold)
+        st = _stage_inputs(np.ascontiguousarray(u, dtype=float).tobytes(), dt, substeps, check_hold(hold))
         n = flat.shape[0]
         # pad to whole vectors with copies of the last member, sliced away by the callers
         n_pad = n + (-n % _kernels.LANES)
@@ -737,7 +749,7 @@ class _Augmented:
         q = np.ascontiguousarray(_table(self.family, sup, dt))
         out = np.empty((u.shape[0], n_pad))
         dead_at = np.empty(n_pad, dtype=np.int64)
-        self.kernel(q, u, dt, substeps, hold_code, which, out, dead_at)
+        self.kernel(q, u, st, dt, substeps, which, out, dead_at)
         return out, n, lead
 
     def run(
