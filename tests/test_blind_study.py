@@ -3,15 +3,16 @@
 import pytest
 
 from pipeline.config import ConfigError, compose_app
-from pipeline.diagnose.blind import SCORING_SEED, TUNING_SEEDS
+from pipeline.diagnose.blind import RETIRED_SCORING_SEEDS, SCORING_SEED, TUNING_SEEDS
 from pipeline.diagnosis_sweep import blind_nominals, run_blind_study
 
 
 def test_the_default_blind_command_scores_both_nominals_on_the_scoring_seed(tmp_path):
     app = compose_app(["+sweep=blind"], tmp_path)
-    assert app.seed == SCORING_SEED == 20261222 and SCORING_SEED not in TUNING_SEEDS
+    assert app.seed == SCORING_SEED == 20261223 and SCORING_SEED not in TUNING_SEEDS
+    assert SCORING_SEED not in RETIRED_SCORING_SEEDS
     assert blind_nominals(app) == ("linear", "boucwen")
-    assert app.data.input_hold == "linear" and app.diagnose.datasets >= 40
+    assert app.data.input_hold == "bandlimited" and app.diagnose.datasets >= 40
     one = compose_app(["+sweep=blind", "seed=3", "diagnose.blind_nominals=[boucwen]"], tmp_path)
     assert (one.seed, blind_nominals(one)) == (3, ("boucwen",))
 

@@ -67,5 +67,6 @@ def test_a_diagnosis_folder_of_an_older_protocol_is_refused(diagnosed):
     ident = json.loads(group.attrs["identity"])
     assert ident["diagnose.protocol"] == sweep.DIAGNOSIS_PROTOCOL
     newer = {**ident, "diagnose.protocol": sweep.DIAGNOSIS_PROTOCOL + 1}
-    with pytest.raises(StoreError, match=r"diagnose\.protocol = 2 there, 3 now"):
+    here, now = sweep.DIAGNOSIS_PROTOCOL, sweep.DIAGNOSIS_PROTOCOL + 1
+    with pytest.raises(StoreError, match=rf"diagnose\.protocol = {here} there, {now} now"):
         check_identity(path, newer)

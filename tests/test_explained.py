@@ -117,3 +117,26 @@ def test_short_records_fall_back_to_the_spectral_floor_and_direct_calls_say_why(
     assert "input_correlated" not in est
     with pytest.raises(ValueError, match=f"{n} samples is too short"):
         explained.input_correlation(u, u, e, FS)
+
+
+def test_a_residual_the_input_does_not_explain_sets_the_floor_under_red_noise():
+    """The floor of one record from two models' residuals under AR(1) 0.9 noise: the linear model
+    misses a cubic spring (input-correlated: only the spectral estimate, far too low), the right
+    model leaves the noise. The combined floor is the measured noise, not the smaller number."""
+    rng = np.random.default_rng(7)
+    u = force(rng)
+    k3 = 6680.0 * 0.3 / 2.3e-3**2
+    y_true = truth_with(lambda x, v: k3 * x**3, u)
+    noise = coloured("ar1_strong", rng)
+    noise *= 0.1 * np.std(y_true) / np.std(noise)
+    y = y_true + noise
+    true_floor = 100.0 * np.mean(noise**2) / np.var(y)
+    wrong = gap.noise_floor(y, y - get_model("linear").simulate(THETA, u, 1 / FS), FS, input=u)
+    right = gap.noise_floor(y, noise, FS, input=u)
+    assert wrong["input_correlated"] and wrong["floor"] < 0.3 * true_floor
+    assert not right["input_correlated"] and right["floor"] == pytest.approx(true_floor)
+    assert gap.combined_floor([wrong, right]) == right["floor"]
+    # with no measured-noise estimate, the smallest upper bound, as before
+    assert gap.combined_floor([wrong, {"floor": 9.0}]) == wrong["floor"]
+    with pytest.raises(ValueError, match="no noise floor"):
+        gap.combined_floor([])

@@ -13,11 +13,14 @@ the measurement noise (2 % of each experiment's output RMS) white, AR(1) with a 
 parameters, input and noise kinds) are returned separately. Nothing here calls the effect library's
 kernel: it provides only the vocabulary (which labels each nominal can name).
 
-The diagnosis reads the sampled input with the linear hold (``conf/sweep/blind.yaml``), which is
-not the continuous input: measured on tuning seeds, the nominal model at the truth's parameters
-misses a nominal truth by 0.01-0.035 % (eq. 8 MSE) and, refitted, by 0.002-0.008 %, 5-20 % of the
-0.04 % that a 2 % noise gives, mostly near the resonance and so whatever the band. This is part of
-being out of class (every record of a continuous input has it), not a hidden mechanism.
+The diagnosis reads the sampled input with the band-limited hold (``conf/sweep/blind.yaml``): the
+truths' inputs are continuous and band-limited (an exact multisine, a spline through noise low-passed
+at 20-40 Hz, 125 Hz Nyquist), which is what the README's rule for ``data.input_hold`` names. With
+the linear hold (protocol 2, before the effect library took every hold) the nominal model at the
+truth's parameters missed a nominal truth by 0.01-0.035 % (eq. 8 MSE) and, refitted, by
+0.002-0.008 %, 5-20 % of the 0.04 % that a 2 % noise gives: an input-correlated residual on a correct
+model, which under red noise turned nulls into ``unknown`` (tuning seeds 1-4 and scoring seed
+20261222).
 
 Severities are drawn log-uniformly in ranges relative to the truth's motion on the held-out input
 (:data:`pipeline.diagnose.truths.SEVERITY`) and then kept visible: a first-order refit of the
@@ -30,8 +33,10 @@ scored as correct when the diagnosis answers ``unknown``.
 Seed split
 ----------
 The datasets of root seed ``s`` are ``SeedSequence((s, i))``. **Tuning seeds 1-99**: anything
-looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261222** (the
+looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261223** (the
 default of ``conf/sweep/blind.yaml``): only for the reported figures, never for adjusting anything.
+A scoring seed whose misses led to a change is retired (:data:`RETIRED_SCORING_SEEDS`) and a fresh
+one takes its place: 20261222 scored protocol 2.
 
 Scoring (:func:`score_blind`): confusion matrix of the named effect against the truth, top-1
 accuracy, false-positive rate on the no-effect sets (an effect named where there is none), and the
@@ -58,8 +63,11 @@ TRUTH = {
 }
 INPUT_RMS = {"linear": 9.92, "boucwen": 9.92}
 #: the root seed of the reported figures; seeds 1-99 are for tuning (module docstring)
-SCORING_SEED = 20261222
+SCORING_SEED = 20261223
 TUNING_SEEDS = range(1, 100)
+#: former scoring seeds, now looked at: 20261222 scored protocol 2 with the linear hold, and its
+#: misses showed the two changes of protocol 3 (band-limited hold, measured-noise floor)
+RETIRED_SCORING_SEEDS = (20261222,)
 
 
 def _assign(n: int, candidates: Sequence[str], none_fraction: float, rng) -> list[str]:

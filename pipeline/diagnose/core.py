@@ -552,11 +552,12 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
             grp.crit = crit
 
 
-def _floor_of(d: _Diagnosis, grp: _Group, label: str) -> float:
-    """Noise floor of a training experiment read from a group's best residual (an upper bound)."""
+def _floor_of(d: _Diagnosis, grp: _Group, label: str) -> dict:
+    """Noise floor of a training experiment read from a group's best residual (an upper bound;
+    :func:`pipeline.diagnose.gap.noise_floor`), ``floor`` inf where the group diverged there."""
     u, y = {r[0]: (r[1], r[2]) for r in d.train_records}[label]
     p = d.predict(grp.best, label, grp.substeps)
-    return gapmod.noise_floor(y, y - p, d.fs, input=u)["floor"] if np.all(np.isfinite(p)) else float("inf")
+    return gapmod.noise_floor(y, y - p, d.fs, input=u) if np.all(np.isfinite(p)) else {"floor": float("inf")}
 
 
 class Undecidable(ValueError):
@@ -702,9 +703,9 @@ def _judge(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group], min_gain: fl
 
 def _criterion_floor(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group]) -> float:
     """The criterion's noise floor: each validation (training) experiment's floor, read from the
-    residuals of the reference and the candidates with their input (the smallest of these upper
-    bounds; :func:`pipeline.diagnose.gap.noise_floor`, which holds under coloured noise), or from
-    its output alone when every fit diverged there."""
+    residuals of the reference and the candidates with their input
+    (:func:`pipeline.diagnose.gap.combined_floor` of these upper bounds), or from its output alone
+    when every fit diverged there."""
     labels = [v for v, _ in d.folds] or [d.train[0]]
     fits = [ref, *(c for c in cands.values() if not c.diverged)]
     total = 0.0
@@ -714,8 +715,8 @@ def _criterion_floor(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group]) ->
         for grp in fits:
             p = d.predict(grp.best, lab, grp.substeps)
             if np.all(np.isfinite(p)):
-                est.append(gapmod.noise_floor(y, y - p, d.fs, input=u)["floor"])
-        total += min(est) if est else gapmod.noise_floor(y, None, d.fs)["floor"]
+                est.append(gapmod.noise_floor(y, y - p, d.fs, input=u))
+        total += gapmod.combined_floor(est) if est else gapmod.noise_floor(y, None, d.fs)["floor"]
     return total
 
 
@@ -1042,7 +1043,9 @@ def diagnose(
         # their noise floor, what a further term gains in cross-validation is the estimation error
         # of the first effect from a single experiment (a fold refit), not a second effect
         j = rnd["judge"]
-        train_floor = sum(min(f["floor"], _floor_of(d, cur, lab)) for lab, f in train_floors.items())
+        train_floor = sum(
+            gapmod.combined_floor([f, _floor_of(d, cur, lab)]) for lab, f in train_floors.items()
+        )
         rnd["train_floor"] = train_floor
         if not cur.value > max(gap_factor * j["criterion_floor"], j["criterion_floor"] + 1e-3):
             break
@@ -1070,11 +1073,11 @@ def diagnose(
     before = reference.best.mse[heldout]
     after = final.best.mse[heldout] if accepted else before
     floors_h = [
-        gapmod.noise_floor(y_h, y_h - pred, d.fs, input=_u)["floor"]
+        gapmod.noise_floor(y_h, y_h - pred, d.fs, input=_u)
         for pred in (pred_before, pred_after)
         if np.all(np.isfinite(pred))
     ]
-    floor_h = min(floors_h) if floors_h else gapmod.noise_floor(y_h, None, d.fs)["floor"]
+    floor_h = gapmod.combined_floor(floors_h) if floors_h else gapmod.noise_floor(y_h, None, d.fs)["floor"]
     held_significant = bool(before > max(gap_factor * floor_h, floor_h + 1e-3))
     shrink_seeds = []
     if accepted:

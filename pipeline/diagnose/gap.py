@@ -36,7 +36,7 @@ relative standard errors.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from scipy import signal
@@ -124,6 +124,22 @@ def noise_floor(
             "from_unexplained": 100.0 * test["unexplained_variance"] / var,
         }
     return {"sigma2": sigma2, "floor": 100.0 * sigma2 / var, **out}
+
+
+def combined_floor(estimates: Sequence[Mapping]) -> float:
+    """One experiment's floor from the :func:`noise_floor` of several models' residuals on it.
+
+    Each is an upper bound of the noise, but of two kinds. A residual the input does not explain
+    (``input_correlated`` False) is measured noise, of any colour. One it explains leaves the
+    spectral estimate in play, which bounds the noise only if the noise is white: under AR(1) or
+    1/f noise it reads 3-13 times too low (measured on tuning seeds of the blind study), and a floor
+    that low keeps a model that is right from ever reaching it. So the floor is the smallest of the
+    measured-noise estimates where there is one, else the smallest of all.
+    """
+    if not estimates:
+        raise ValueError("no noise floor estimate to combine")
+    measured = [e["floor"] for e in estimates if e.get("input_correlated") is False]
+    return min(measured) if measured else min(e["floor"] for e in estimates)
 
 
 def integrator_check(

@@ -7,7 +7,8 @@
 # and NOMINAL/datasets/NNN/ (results.zarr, diagnosis.json). Rerunning the command resumes it.
 #
 # Seed split: the datasets of root seed s are SeedSequence((s, i)).
-#   scoring seed 20261222 (the default below): the reported figures only; never tune on them;
+#   scoring seed 20261223 (the default below): the reported figures only; never tune on them
+#   (20261222 scored protocol 2 and is retired: its misses led to protocol 3);
 #   tuning seeds 1-99 (seed=N on the command line): anything looked at while developing or adjusting.
 #
 #   python -m pipeline +sweep=blind                                   # both nominals, scoring seed
@@ -16,11 +17,10 @@
 defaults:
   - override /model: linear
 
-seed: 20261222
+seed: 20261223
 data:
-  # the truths' inputs are continuous (band-limited) signals sampled: straight lines between the
-  # samples are the nearer of the two holds the effect library takes
-  input_hold: linear
+  # the truths' inputs are continuous band-limited signals, sampled: the README's rule says bandlimited
+  input_hold: bandlimited
 sweep:
   name: blind
 diagnose:
