@@ -876,7 +876,8 @@ def diagnose(
         of the training experiments (:func:`pipeline.databox.diagnosis_box`).
     fixed : nominal parameters held at a known value (``{"m": 1.0}``).
     substeps : RK4 steps per sample to start from (raised per model where it is needed).
-    hold : input hold between samples, ``"zoh"`` (default) or ``"linear"``.
+    hold : input hold between samples, ``"zoh"`` (default), ``"linear"`` or ``"bandlimited"``
+        (:data:`pipeline.models.inputs.HOLDS`).
     seed : root of every random stream (each job's stream is keyed by its name).
     min_gain : share of the criterion's gap above its floor the first effect must close.
     min_gain_next : the same for a further effect.

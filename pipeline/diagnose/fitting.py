@@ -54,7 +54,7 @@ class FitJob:
     seed : entropy of the job's ``numpy.random.SeedSequence`` (see :func:`job_seed`).
     init : optional (pop_size, n_free) starting population over the free parameters.
     substeps : RK4 steps per sample.
-    hold : input hold between samples, ``"zoh"`` or ``"linear"`` (:mod:`pipeline.models.base`).
+    hold : input hold between samples, one of :data:`pipeline.models.inputs.HOLDS`.
     polish : refine DE's best by bounded least squares on the same cost (:mod:`pipeline.polish`);
         the result is the refined vector where that lowered the cost.
     """
