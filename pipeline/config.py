@@ -482,8 +482,9 @@ def _study_configs(
         de = base_de
         # a study's own DE settings give way to the command line's, key by key (`de.polish=true`
         # keeps the study's population and generations); a whole preset (`de=paper`) replaces them all
-        patch = {k: v for k, v in (s.get("de") or {}).items() if k not in (de_on_command_line or ())}
-        if patch and de_on_command_line is not None:
+        named = de_on_command_line
+        patch = {} if named is None else {k: v for k, v in (s.get("de") or {}).items() if k not in named}
+        if patch:
             de = _de_config(_patched(base_de, patch), f"{key}.de")
         settings = tuple(
             (str(k), _de_config(_patched(base_de, v), f"{key}.settings.{k}"))
