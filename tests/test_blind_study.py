@@ -9,7 +9,7 @@ from pipeline.diagnosis_sweep import blind_nominals, run_blind_study
 
 def test_the_default_blind_command_scores_both_nominals_on_the_scoring_seed(tmp_path):
     app = compose_app(["+sweep=blind"], tmp_path)
-    assert app.seed == SCORING_SEED == 20261223 and SCORING_SEED not in TUNING_SEEDS
+    assert app.seed == SCORING_SEED == 20261224 and SCORING_SEED not in TUNING_SEEDS
     assert SCORING_SEED not in RETIRED_SCORING_SEEDS
     assert blind_nominals(app) == ("linear", "boucwen")
     assert app.data.input_hold == "bandlimited" and app.diagnose.datasets >= 40

@@ -116,7 +116,13 @@ def test_blind_datasets_are_reproducible_by_seed_and_hide_every_mechanism_visibl
     assert sorted(lab["effect"] for lab in labels) == sorted(labels_all)
     for ds, lab in zip(dss, labels, strict=True):
         assert np.all(np.isfinite(ds["output"].values))
-        assert 2.0 <= lab["visibility"] <= 40.0 or lab["effect"] in ("sensor_delay",)
+        if lab["effect"] != "sensor_delay":
+            # seen on the held-out level, and on the training levels the diagnosis chooses on, unless
+            # the severity reached its cap; weakened only as far as training still shows it
+            at_cap = lab["severity"] == truths.SEVERITY_CAP[lab["effect"]]
+            assert lab["visibility"] >= 2.0 or at_cap
+            assert lab["train_visibility"] >= 1.0 or at_cap
+            assert lab["visibility"] <= 40.0 or lab["train_visibility"] <= 1.5
         assert "effect" not in ds.attrs and lab["noise"] in ("white", "ar1", "pink")
     again, labels_again = blind.make_blind_datasets(len(labels_all), seed=5, **kw)
     for a, b in zip(dss, again, strict=True):

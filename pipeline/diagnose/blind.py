@@ -26,17 +26,24 @@ Severities are drawn log-uniformly in ranges relative to the truth's motion on t
 (:data:`pipeline.diagnose.truths.SEVERITY`) and then kept visible: a first-order refit of the
 nominal's parameters to the training experiments (least squares on the truth's own parameter
 sensitivities) must leave, on the held-out experiment, a residual between ``visibility[0]`` and
-``visibility[1]`` times the noise RMS; a draw outside is scaled by 1.5 (up to 12 times). Mechanisms
+``visibility[1]`` times the noise RMS, and on the training experiments themselves at least
+``train_visibility`` times it; a draw outside is scaled by 1.5 (up to 12 times, and never past
+:data:`pipeline.diagnose.truths.SEVERITY_CAP`). The second
+condition follows from the protocol: the diagnosis chooses on the training experiments only, so a
+mechanism they show below their noise is one it must answer ``none`` to (mechanisms that grow with
+amplitude, scaled to be seen on the held-out ``high`` level only, showed 1.05-1.5 times the noise
+floor on ``low`` and ``mid``; scoring seed 20261223). Mechanisms
 the library cannot express for a nominal (``contact``, ``input_deadzone`` before they joined it) are
 scored as correct when the diagnosis answers ``unknown``.
 
 Seed split
 ----------
 The datasets of root seed ``s`` are ``SeedSequence((s, i))``. **Tuning seeds 1-99**: anything
-looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261223** (the
+looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261224** (the
 default of ``conf/sweep/blind.yaml``): only for the reported figures, never for adjusting anything.
 A scoring seed whose misses led to a change is retired (:data:`RETIRED_SCORING_SEEDS`) and a fresh
-one takes its place: 20261222 scored protocol 2.
+one takes its place: 20261222 scored protocol 2, 20261223 protocol 3 before the training
+visibility.
 
 Scoring (:func:`score_blind`): confusion matrix of the named effect against the truth, top-1
 accuracy, false-positive rate on the no-effect sets (an effect named where there is none), and the
@@ -63,11 +70,12 @@ TRUTH = {
 }
 INPUT_RMS = {"linear": 9.92, "boucwen": 9.92}
 #: the root seed of the reported figures; seeds 1-99 are for tuning (module docstring)
-SCORING_SEED = 20261223
+SCORING_SEED = 20261224
 TUNING_SEEDS = range(1, 100)
 #: former scoring seeds, now looked at: 20261222 scored protocol 2 with the linear hold, and its
-#: misses showed the two changes of protocol 3 (band-limited hold, measured-noise floor)
-RETIRED_SCORING_SEEDS = (20261222,)
+#: misses showed the two changes of protocol 3 (band-limited hold, measured-noise floor); 20261223
+#: scored protocol 3, and its misses showed mechanisms the training experiments did not show
+RETIRED_SCORING_SEEDS = (20261222, 20261223)
 
 
 def _assign(n: int, candidates: Sequence[str], none_fraction: float, rng) -> list[str]:
@@ -84,19 +92,21 @@ def _visibility(
     jac: Mapping[str, np.ndarray],
     sigma: Mapping[str, float],
     heldout: str,
-) -> float:
-    """Held-out residual RMS over the noise RMS after a first-order refit of the nominal.
+) -> tuple[float, float]:
+    """Residual RMS over the noise RMS after a first-order refit of the nominal: on the held-out
+    experiment, and on the training experiments it was refitted to.
 
     With ``d_e`` the effect's change of the output on experiment ``e``, ``J_e`` the nominal's
     sensitivities there and ``sigma_e`` the noise RMS, ``delta = argmin sum_train |(d_e - J_e
-    delta) / sigma_e|^2`` and the result is ``rms(d_h - J_h delta) / sigma_h``.
+    delta) / sigma_e|^2``; the results are ``rms(d_h - J_h delta) / sigma_h`` and the RMS over
+    every training sample of ``(d_e - J_e delta) / sigma_e``.
     """
     train = [e for e in effect if e != heldout]
     a = np.concatenate([jac[e] / sigma[e] for e in train])
     b = np.concatenate([effect[e] / sigma[e] for e in train])
     delta = np.linalg.lstsq(a, b, rcond=None)[0]
     r = effect[heldout] - jac[heldout] @ delta
-    return float(np.sqrt(np.mean(r**2)) / sigma[heldout])
+    return float(np.sqrt(np.mean(r**2)) / sigma[heldout]), float(np.sqrt(np.mean((b - a @ delta) ** 2)))
 
 
 def _sensitivities(
@@ -135,6 +145,7 @@ def make_blind_datasets(
     noise_kinds: Sequence[str] = ("white", "ar1", "pink"),
     band: tuple[float, float] = (20.0, 40.0),
     visibility: tuple[float, float] = (2.0, 40.0),
+    train_visibility: float = 1.0,
 ) -> tuple[list[xr.Dataset], list[dict]]:
     """Out-of-class withheld-mechanism datasets and their labels.
 
@@ -162,12 +173,14 @@ def make_blind_datasets(
         0.5 Hz).
     visibility : the accepted range of the held-out residual over the noise RMS after a
         first-order refit of the nominal (:func:`_visibility`).
+    train_visibility : the least residual on the training experiments over the noise RMS after
+        that refit (a mechanism the diagnosis can see on the data it may choose on).
 
     Returns
     -------
     ``(datasets, labels)``: the datasets (layout of :mod:`pipeline.data`, attrs carry nothing about
     the truth) and per dataset ``{"index", "effect", "law", "severity", "params", "nominal_params",
-    "heldout", "nsr", "input", "band_hz", "noise", "ar1", "visibility"}``.
+    "heldout", "nsr", "input", "band_hz", "noise", "ar1", "visibility", "train_visibility"}``.
     """
     if nominal not in truths.TRUTH_LABELS:
         raise ValueError(f"no blind truths for nominal {nominal!r}; known: {', '.join(truths.TRUTH_LABELS)}")
@@ -208,11 +221,12 @@ def make_blind_datasets(
         # the noise RMS the visibility is measured against (noise-free sets: a 0.1 % floor)
         sigma = {lab: (max(nsr, 0.1) / 100.0) * float(np.std(c)) for lab, c in clean0.items()}
         motion = truths.motion_of(nominal, theta, clean0[heldout], inputs[heldout], dt)
-        law, values, severity, seen = "none", {}, 0.0, None
+        law, values, severity, seen, seen_train = "none", {}, 0.0, None, None
         clean = clean0
         if effect != "none":
             jac = {lab: _sensitivities(nominal, theta, us, clean0[lab], dt, ns) for lab, us in stages.items()}
             lo, hi = truths.SEVERITY[effect]
+            cap = truths.SEVERITY_CAP[effect]
             severity = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
             best = None
             for _attempt in range(12):
@@ -222,17 +236,18 @@ def make_blind_datasets(
                 if not all(np.all(np.isfinite(c)) for c in out.values()):
                     severity /= 1.5  # a softening side may let a large excursion escape
                     continue
-                seen = _visibility({lab: out[lab] - clean0[lab] for lab in out}, jac, sigma, heldout)
-                best = (law, values, severity, seen, out)
-                if seen < visibility[0]:
-                    severity *= 1.5
-                elif seen > visibility[1]:
-                    severity /= 1.5
+                change = {lab: out[lab] - clean0[lab] for lab in out}
+                seen, seen_train = _visibility(change, jac, sigma, heldout)
+                best = (law, values, severity, seen, seen_train, out)
+                if (seen < visibility[0] or seen_train < train_visibility) and severity < cap:
+                    severity = min(1.5 * severity, cap)
+                elif seen > visibility[1] and seen_train > 1.5 * train_visibility:
+                    severity /= 1.5  # (the residual is about proportional to the severity)
                 else:
-                    break
+                    break  # in range, or as strong as the held-out level allows and seen in training
             if best is None:
                 raise RuntimeError(f"blind dataset {i} ({effect}) diverged at every severity drawn")
-            law, values, severity, seen, clean = best
+            law, values, severity, seen, seen_train, clean = best
         noise = str(rng.choice(list(noise_kinds)))
         phi = float(rng.uniform(0.5, 0.9))
         outputs = {
@@ -255,6 +270,7 @@ def make_blind_datasets(
                 "noise": noise,
                 "ar1": phi if noise == "ar1" else None,
                 "visibility": seen,
+                "train_visibility": seen_train,
             }
         )
     return datasets, labels

@@ -111,6 +111,10 @@ SEVERITY = {
     "contact": (0.1, 1.5),
     "input_deadzone": (0.03, 0.3),
 }
+#: the largest severity a draw may be rescaled to (to be seen, :mod:`pipeline.diagnose.blind`):
+#: three times its range, and ``n >= 1`` for the Bouc-Wen exponent (``n = 2 - s`` turns the loop
+#: inside out at ``s >= 2``)
+SEVERITY_CAP = {label: 3.0 * hi for label, (_lo, hi) in SEVERITY.items()} | {"bw_exponent": 1.0}
 
 # mechanism codes of the kernel
 _NONE, _STRIBECK, _LUGRE, _HARDEN, _EXPSPRING, _DRAG = 0, 1, 2, 3, 4, 5

@@ -7,8 +7,9 @@
 # and NOMINAL/datasets/NNN/ (results.zarr, diagnosis.json). Rerunning the command resumes it.
 #
 # Seed split: the datasets of root seed s are SeedSequence((s, i)).
-#   scoring seed 20261223 (the default below): the reported figures only; never tune on them
-#   (20261222 scored protocol 2 and is retired: its misses led to protocol 3);
+#   scoring seed 20261224 (the default below): the reported figures only; never tune on them
+#   (retired: 20261222 scored protocol 2, its misses led to protocol 3; 20261223 scored protocol 3,
+#   its misses led to the training visibility of pipeline/diagnose/blind.py);
 #   tuning seeds 1-99 (seed=N on the command line): anything looked at while developing or adjusting.
 #
 #   python -m pipeline +sweep=blind                                   # both nominals, scoring seed
@@ -17,7 +18,7 @@
 defaults:
   - override /model: linear
 
-seed: 20261223
+seed: 20261224
 data:
   # the truths' inputs are continuous band-limited signals, sampled: the README's rule says bandlimited
   input_hold: bandlimited
