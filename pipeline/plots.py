@@ -322,6 +322,7 @@ def residual_figure(
     max_lag: int = 25,
     confidence: float = 0.99,
     dt: float | None = None,
+    lag_unit: str = "samples",
 ) -> Figure:
     """Residual analysis as MATLAB's ``resid``: per record, the residual autocorrelation (top) and the
     input-residual cross-correlation (bottom) against lag, with their ``confidence`` bounds
@@ -335,6 +336,7 @@ def residual_figure(
     max_lag : the largest lag, in samples.
     confidence : of the bounds (0.99 as in ``resid``).
     dt : sample interval in seconds; when given, the lag axis is labelled in samples and seconds.
+    lag_unit : what one lag counts (``"load steps"`` on a quasi-static record).
     """
     fig = Figure(figsize=(3.6 * max(len(records), 1) + 0.6, 5.2), layout="constrained")
     axes = fig.subplots(2, max(len(records), 1), squeeze=False, sharex="row", sharey="row")
@@ -369,7 +371,7 @@ def residual_figure(
             fontsize=7,
             transform=bottom.transAxes,
         )
-    lag_label = "lag (samples)" if dt is None else f"lag (samples of {dt:g} s)"
+    lag_label = f"lag ({lag_unit})" if dt is None else f"lag ({lag_unit} of {dt:g} s)"
     for ax in axes[1]:
         ax.set_xlabel(lag_label)
     axes[0, 0].set_ylabel("residual autocorrelation (-)")
@@ -449,14 +451,18 @@ def _own(fitted_on: str, e: str) -> str:
     return "own" if e in fitted_on.split("+") else "cross"
 
 
-def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
+def fit_overlay(ds: xr.Dataset, preds: dict, title: str, *, load_steps: bool = False) -> Figure:
     """Measured against predicted output per fit (rows) and experiment (columns), over a window of
-    :data:`WINDOW_S` seconds in the middle of each record (the strong part of a seismic-like record)."""
+    :data:`WINDOW_S` seconds in the middle of each record (the strong part of a seismic-like record);
+    with ``load_steps`` (a quasi-static record whose time counts load steps, fitted by a
+    rate-independent model) over the whole record, against the step."""
     fs = 1.0 / float(ds.attrs["dt"])
     labels = list(next(iter(preds.values()))[1])
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False)
-    n_win = round(WINDOW_S * fs)
+    n_win = max(len(per_exp[e][1]) for _, per_exp in preds.values() for e in per_exp) if load_steps else None
+    n_win = n_win or round(WINDOW_S * fs)
+    unit = "load step" if load_steps else "s"
     spans: dict[str, list[str]] = {}  # the window shown, and the experiments shown over it
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
@@ -467,13 +473,13 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str) -> Figure:
             axes[r, c].plot(t, p[mid : mid + n_win], **FIT_STYLE, label="model")
             axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
             if r == 0:
-                total = f"{len(y) / fs:.3g} s"
+                total = f"{len(y) / fs:.3g} {unit}s" if load_steps else f"{len(y) / fs:.3g} s"
                 part = "the whole" if len(t) == len(y) else f"t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of the"
                 spans.setdefault(f"{part} {total}", []).append(e)
         axes[r, 0].set_ylabel(signal_label(ds, "output"), fontsize=8)
     axes[0, 0].legend(fontsize=7)
     for ax in axes[-1]:
-        ax.set_xlabel("time (s)")
+        ax.set_xlabel("load step (-)" if load_steps else "time (s)")
     shown = "; ".join(
         f"{', '.join(labels)}: {span} record{'s' if len(labels) > 1 else ''}"
         for span, labels in spans.items()
@@ -516,8 +522,9 @@ def frf(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     return fig
 
 
-def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str) -> Figure:
-    """:func:`residual_figure` of one fit's lowest-cost run on every experiment."""
+def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str, *, load_steps: bool = False) -> Figure:
+    """:func:`residual_figure` of one fit's lowest-cost run on every experiment (lags in load steps
+    with ``load_steps``)."""
     fitted_on, per_exp = preds[fit]
     records = {
         f"{e} ({_own(fitted_on, e)})": (u, y - p)
@@ -527,7 +534,8 @@ def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str) -> Figure:
     return residual_figure(
         records,
         title=f"{title}: residuals of fit {fit!r} (on {fitted_on}){_of_all(ds, preds)}",
-        dt=float(ds.attrs["dt"]),
+        dt=None if load_steps else float(ds.attrs["dt"]),
+        lag_unit="load steps" if load_steps else "samples",
     )
 
 
@@ -745,9 +753,13 @@ def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tu
                 preds = _diagnose_pair(s, preds, str(ds.attrs["model"]))
             if not preds:
                 continue
-            yield f"{study}_overlay", fit_overlay(sub, preds, f"{study}: measured and predicted output")
-            yield f"{study}_frf", frf(sub, preds, study)
-            yield f"{study}_residuals", fit_residuals(sub, preds, _widest_fit(preds), study)
+            # a rate-independent model's record counts load steps: no time axis, no spectrum
+            steps = any(get_model(str(m)).rate_independent for m in np.unique(s.model.values))
+            title = f"{study}: measured and predicted output"
+            yield f"{study}_overlay", fit_overlay(sub, preds, title, load_steps=steps)
+            if not steps:
+                yield f"{study}_frf", frf(sub, preds, study)
+            yield f"{study}_residuals", fit_residuals(sub, preds, _widest_fit(preds), study, load_steps=steps)
             if kind == "fits" and "valve_boucwen" in s.model.values:
                 yield f"{study}_hysteresis", valve_loops(sub, study, summary=s)
             kinds = signal_kinds(sub)

@@ -212,3 +212,44 @@ def test_damper_loops_of_a_motion_driven_fit(input_kind, tmp_path):
     if disp is None:
         disp = channel_inputs(inputs["small"], dt, 1, "zoh", operation="integral")[0]
     np.testing.assert_allclose(fitted.get_xdata(), disp, rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_quasi_static_fit_is_drawn_against_the_load_step_over_the_whole_record(tmp_path):
+    """A rate-independent model on a record whose time counts load steps (fs = 1): the overlay shows
+    the whole record against the step (the table's lowest-cost vector simulated on it), the residual
+    lags count steps, and no frequency response is drawn (a spectrum over load steps means nothing)."""
+    from pipeline.config import compose_app, model_config
+    from pipeline.data import make_dataset, save
+    from pipeline.models import get_model
+    from pipeline.sweep import run
+    from pipeline.tables import build_tables
+
+    model = get_model("bwbn")
+    reference = np.array(model_config("bwbn").reference)
+    steps = np.arange(240)
+    ramp = steps / steps[-1] + 0.3
+    x = {lab: a * ramp * np.sin(2 * np.pi * steps / 60) for lab, a in (("small", 0.01), ("large", 0.02))}
+    sim = dict(input_kind="displacement", output_kind="force", hold="linear")
+    y = {lab: model.simulate(reference, xe, 1.0, **sim) for lab, xe in x.items()}
+    ds = make_dataset(x, y, 1.0, "displacement", "force", attrs={"time_base": "load steps"})
+    path = save(ds, tmp_path / "cyclic.nc")
+    overrides = [
+        "+sweep=identify",
+        "model=bwbn",
+        "sweep.seeds=1",
+        f"data.path={path}",
+        "data.input_hold=linear",
+    ]
+    run(compose_app([*overrides, *FAST_DE], tmp_path / "out"), progress=False)
+    store = open_results(tmp_path / "out")
+    made = dict(figures(store))
+    assert "identify_frf" not in made and {"identify_overlay", "identify_residuals"} <= set(made)
+    ax = made["identify_overlay"].axes[0]
+    assert ax.get_xlabel() == "" and made["identify_overlay"].axes[-1].get_xlabel() == "load step (-)"
+    assert ax.get_title() == "fit all on small (own)"
+    measured, fitted = ax.get_lines()[:2]
+    np.testing.assert_array_equal(measured.get_xdata(), steps)  # the whole record
+    best = build_tables(store)["identify_fits"].loc["all", list(model.param_names)].to_numpy(float)
+    np.testing.assert_allclose(fitted.get_ydata(), model.simulate(best, x["small"], 1.0, **sim), rtol=1e-12)
+    assert made["identify_residuals"].axes[-1].get_xlabel() == "lag (load steps)"
