@@ -182,6 +182,7 @@ def _diagnose_kwargs(app: AppConfig) -> dict:
         strategy=app.de.strategy,
         top_k=d.top_k,
         max_effects=d.max_effects,
+        criterion=d.criterion,
         candidates=d.candidates,
         substeps=app.data.substeps,
         hold=app.data.input_hold,

@@ -13,6 +13,8 @@ CLUSTER_KINDS = ("local", "address", "slurm", "pbs", "sync")
 NOISE_KINDS = ("output", "force_disturbance", "input_noise")
 STUDY_KINDS = ("noise", "ranges", "fits")
 DATA_KINDS = ("simulated", "file", "valve_surrogate")
+#: the diagnosis's training-only criteria (pipeline.diagnose.core, step 2c); the first is the default
+DIAGNOSIS_CRITERIA = ("fpe", "cv")
 
 
 class ConfigError(ValueError):
@@ -188,6 +190,7 @@ class DiagnoseConfig:
     where_generations: int = checked(40, ge=1)
     top_k: int = checked(3, ge=1)
     max_effects: int = checked(2, ge=0)
+    criterion: str = checked(DIAGNOSIS_CRITERIA[0], one_of=DIAGNOSIS_CRITERIA)
     candidates: tuple[str, ...] | None = None
     datasets: int = checked(40, ge=1)
     blind_samples: int = checked(1500, ge=10)

@@ -337,7 +337,7 @@ def dataset_digest(dataset: xr.Dataset) -> str:
 
 #: the version of the diagnosis's protocol (pipeline.diagnose.core); raise it when the rules that
 #: produce a diagnosis's fits change, so that an older diagnosis folder is refused, not resumed
-DIAGNOSIS_PROTOCOL = 3
+DIAGNOSIS_PROTOCOL = 4
 
 
 def identity(app: AppConfig, dataset: xr.Dataset | None = None, keys: Sequence[str] | None = None) -> dict:

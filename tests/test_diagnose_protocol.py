@@ -6,7 +6,7 @@ import pytest
 from pipeline.data import make_dataset
 from pipeline.diagnose import core, diagnose, fit_local
 from pipeline.diagnose.fitting import FitJob, FitResult
-from tests.test_diagnose import SMALL, linear_dataset
+from tests.test_diagnose import DT, SMALL, linear_dataset
 
 CUBIC = {"k3": 0.25 * 6680 / 1.2e-3**2}
 
@@ -62,21 +62,42 @@ def test_changing_the_heldout_output_changes_no_fit_and_no_choice():
     assert b["gap"]["after"] > 100 * a["gap"]["after"]
 
 
-def test_the_choice_is_recorded_with_its_criterion_values():
+@pytest.mark.parametrize("criterion", ["fpe", "cv"])
+def test_the_choice_is_recorded_with_its_criterion_values(criterion):
+    from pipeline.models import get_model
+
     ds = linear_dataset("cubic_stiffness", CUBIC)
-    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), criterion=criterion, **SMALL)
     ch = dg["chosen_by"]
     assert ch["training_experiments"] == ["low", "mid"]
-    assert ch["folds"] == [{"validate": "low", "fit_on": ["mid"]}, {"validate": "mid", "fit_on": ["low"]}]
     assert (
         ch["best"]
         == "cubic_stiffness"
         == min((e for e, v in ch["values"].items() if v is not None), key=lambda e: ch["values"][e])
     )
-    # the criterion of the chosen candidate is the sum of its fold fits' validation MSEs
     rec = dg["fits"]["round1/cubic_stiffness"]
     k = int(np.argmin(rec["train_cost"]))
     assert ch["values"]["cubic_stiffness"] == pytest.approx(rec["criterion"][k])
+    if criterion == "cv":
+        # the sum of the fold fits' validation MSEs
+        assert ch["folds"] == [{"validate": "low", "fit_on": ["mid"]}, {"validate": "mid", "fit_on": ["low"]}]
+        assert "cross-validation" in ch["criterion"]
+    else:
+        # Akaike's FPE of the training cost, N_eff summed over the training experiments, each
+        # deflated by its residual's lag-one autocorrelation; recomputed here from the refit itself
+        assert ch["folds"] == [] and "final prediction error" in ch["criterion"]
+        model, theta = get_model("linear+cubic_stiffness"), np.array(list(dg["refit"]["params"].values()))
+        n_eff = 0.0
+        for lab in ("low", "mid"):
+            one = ds.sel(experiment=lab)
+            e = one["output"].values - model.simulate(
+                theta, one["input"].values, DT, substeps=rec["substeps"]
+            )
+            e = e - e.mean()
+            rho = (e[1:] @ e[:-1]) / (e @ e)
+            n_eff += e.size * (1 - rho) / (1 + rho)
+        cost = min(rec["train_cost"])
+        assert rec["criterion"][k] == pytest.approx(cost * (n_eff + 4) / (n_eff - 4), rel=1e-6)
     # the strength is the share of the reference's gap above the criterion floor
     share = (ch["reference"]["value"] - ch["values"]["cubic_stiffness"]) / (
         ch["reference"]["value"] - ch["floor"]
@@ -139,6 +160,7 @@ def _bare_diagnosis(fit, **overrides):
         max_extensions=2,
         step_tol=0.1,
         max_substeps=8,
+        criterion="fpe",
     )
     settings.update(overrides)
     return core._Diagnosis(ds, "linear", "high", fit, settings, lambda msg: None)
@@ -306,7 +328,7 @@ def test_a_fit_that_diverges_at_every_step_is_reported_diverged_without_refits()
         return [_fake_result(replace_job(j, wild), 1.0) for j in jobs]
 
     fit_rec, seen = _recording(fit)
-    d = _bare_diagnosis(fit_rec, fold_generations=3)
+    d = _bare_diagnosis(fit_rec, fold_generations=3, criterion="cv")
     spec = core._Spec("linear", ("m", "c", "k"), np.full(3, -1e3), np.full(3, 1e5), np.ones(3, bool), wild)
     grp = core._fit_groups(d, "t", {"g": (spec, [None, None])}, 3, 1)["g"]
     assert grp.diverged and grp.status == "diverged"
@@ -372,3 +394,25 @@ def test_an_undefined_final_prediction_error_is_refused_by_name():
     ds = make_dataset(ins, outs, fs, "force", "displacement")
     with pytest.raises(core.Undecidable, match=r"FPE on the one training experiment 'mid' is undefined"):
         diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+
+
+def test_an_undefined_fpe_over_several_training_experiments_names_cross_validation():
+    """The same smooth drive at three levels, two to train: FPE is refused with the way out named,
+    and cross-validation across the two training levels then decides (and finds the cubic)."""
+    from pipeline.models import get_model
+
+    fs, n = 250.0, 400
+    t = np.arange(n) / fs
+    truth = get_model("linear+cubic_stiffness")
+    p = np.array([1.0, 20.0, 6680.0, CUBIC["k3"]])
+    ins, outs = {}, {}
+    for lab, a in (("low", 3.0), ("mid", 6.0), ("high", 9.92)):
+        u = a * (np.sin(2 * np.pi * 0.7 * t) + 0.3 * np.sin(2 * np.pi * 1.9 * t))
+        ins[lab], outs[lab] = u, truth.simulate(p, u, 1 / fs, substeps=4)
+    ds = make_dataset(ins, outs, fs, "force", "displacement")
+    with pytest.raises(
+        core.Undecidable, match=r"training experiments \['low', 'mid'\].*diagnose\.criterion=cv"
+    ):
+        diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), criterion="cv", **SMALL)
+    assert "cross-validation" in dg["chosen_by"]["criterion"] and dg["effect"] == "cubic_stiffness"

@@ -25,19 +25,24 @@ independent jobs.
    b. the ``top_k`` candidates ``M + e`` refitted (warm-started from ``M``'s seeds) and a *control*,
       ``M`` itself continued with the same budget, so that no effect is credited with what more
       DE would have found;
-   c. the **criterion**, on training data only: with two or more training experiments,
-      leave-one-training-experiment-out cross-validation, :math:`CV = \\sum_v \\mathrm{MSE}_v`,
-      the eq. 8 MSE on training experiment ``v`` of the model refitted (warm, polished) on the
-      other training experiments; with one training experiment, Akaike's final prediction error
-      :math:`FPE = C\\,(N_{eff} + k) / (N_{eff} - k)` of the training cost ``C`` with ``k`` free
-      parameters and :math:`N_{eff}` the sample count deflated by the residual's lag-one
-      autocorrelation (refused by name when :math:`N_{eff} \\le k + 1`: a residual so smooth, as
-      on a quasi-static record, counts too few independent samples to charge ``k`` parameters;
-      two training experiments then decide by cross-validation). The floor of the criterion is
-      the sum of the validation experiments' noise floors (of the training experiment's floor for
-      FPE). Each fold refit starts from its seed's
-      all-training fit (jittered, ``fold_generations``, polished): a local refinement, so the
-      validation experiment only picks the basin it starts in, alike for every candidate;
+   c. the **criterion**, on training data only (``criterion``): by default (``"fpe"``) Akaike's
+      final prediction error of the fit to every training experiment,
+      :math:`FPE = C\\,(N_{eff} + k) / (N_{eff} - k)`, ``C`` the summed training cost, ``k`` the
+      free parameters and :math:`N_{eff}` the sample counts of the training experiments, each
+      deflated by its residual's lag-one autocorrelation (refused by name when
+      :math:`N_{eff} \\le k + 1`: a residual so smooth, as on a quasi-static record, counts too
+      few independent samples to charge ``k`` parameters; cross-validation then decides). With
+      ``"cv"`` and two or more training experiments, leave-one-training-experiment-out
+      cross-validation, :math:`CV = \\sum_v \\mathrm{MSE}_v`, the eq. 8 MSE on training
+      experiment ``v`` of the model refitted (warm, polished) on the others; each fold refit starts
+      from its seed's all-training fit (jittered, ``fold_generations``, polished), so the
+      validation experiment only picks the basin it starts in. FPE is the default since protocol
+      4: the training experiments of a diagnosis are usually levels of one test, and a fold fit to
+      one level leaves an effect's parameter confounded with the nominal's (an added spring with
+      the hysteretic stiffness at a single amplitude), so the right family, at its noise floor on
+      the training experiments together, extrapolated to the other level worse than the nominal
+      did (tuning seeds 5-6 and retired scoring seed 20261223 of the blind study). The floor of
+      the criterion is the sum of the training (validation) experiments' noise floors;
    d. the candidate with the lowest criterion is **accepted** when the control's criterion is
       significantly above its floor (``gap_factor``), the gain beats ``3`` robust seed spreads
       (:func:`robust_spread` over the converged seeds only), a share ``min_gain`` of the control's
@@ -85,6 +90,7 @@ from pipeline.diagnose import which as whichmod
 from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.fitting import FitFn, FitJob, FitResult, job_seed
 from pipeline.models import effects, effects_motion, get_model
+from pipeline.settings import DIAGNOSIS_CRITERIA as CRITERIA
 
 log = logging.getLogger("pipeline.diagnose")
 
@@ -264,10 +270,10 @@ class _Diagnosis:
         self.dt = 1.0 / self.fs
         self.n_fits = 0
         self.fit_time = 0.0
-        # criterion folds: (validation experiment, experiments fitted); none with one training record
-        self.folds = (
-            [(v, tuple(e for e in self.train if e != v)) for v in self.train] if len(self.train) > 1 else []
-        )
+        # criterion folds: (validation experiment, experiments fitted); none for FPE or with one
+        # training record
+        cv = settings["criterion"] == "cv" and len(self.train) > 1
+        self.folds = [(v, tuple(e for e in self.train if e != v)) for v in self.train] if cv else []
         # integration tolerance from the training outputs alone (their high-frequency noise level)
         out_floor = [gapmod.noise_floor(y, None, self.fs)["floor"] for _, _, y in self.train_records]
         self.step_tol = settings["step_tol"] * min(out_floor)
@@ -530,23 +536,34 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
             m = r.mse.get(v)
             live[g].crit[k] += float(m) if m is not None and np.isfinite(m) else float("inf")
     else:
-        (lab, _u, y) = d.train_records[0]
         for name, grp in live.items():
             crit = []
+            k = grp.spec.n_free
             for res in grp.seeds:
-                r = y - d.predict(res, lab, grp.substeps)
-                k = grp.spec.n_free
-                if not np.all(np.isfinite(r)):
+                residuals = [y - d.predict(res, lab, grp.substeps) for lab, _u, y in d.train_records]
+                if not all(np.all(np.isfinite(r)) for r in residuals):
                     crit.append(float("inf"))  # a diverged fit: the judge excludes it
                     continue
-                n_eff = _n_eff(r)
+                n_eff = sum(_n_eff(r) for r in residuals)
                 if n_eff <= k + 1:
                     # not a divergence: the criterion is undefined, and no choice can be made on it
+                    one = len(d.train) == 1
                     raise Undecidable(
-                        f"Akaike's FPE on the one training experiment {lab!r} is undefined: its "
-                        f"residual ({name}) is so smooth that it counts N_eff = {n_eff:.1f} "
-                        f"independent samples of {r.size}, not more than {k} free parameters + 1; "
-                        "give two or more training experiments (cross-validation across them)"
+                        "Akaike's FPE on the "
+                        + (
+                            f"one training experiment {d.train[0]!r}"
+                            if one
+                            else f"training experiments {d.train}"
+                        )
+                        + f" is undefined: the residual ({name}) is so smooth that it counts N_eff = "
+                        f"{n_eff:.1f} independent samples of {sum(r.size for r in residuals)}, not "
+                        f"more than {k} free parameters + 1; "
+                        + (
+                            "give two or more training experiments and diagnose.criterion=cv "
+                            "(cross-validation across them)"
+                            if one
+                            else "use diagnose.criterion=cv (cross-validation across them)"
+                        )
                     )
                 crit.append(res.best_cost * (n_eff + k) / (n_eff - k))
             grp.crit = crit
@@ -706,7 +723,7 @@ def _criterion_floor(d: _Diagnosis, ref: _Group, cands: Mapping[str, _Group]) ->
     residuals of the reference and the candidates with their input
     (:func:`pipeline.diagnose.gap.combined_floor` of these upper bounds), or from its output alone
     when every fit diverged there."""
-    labels = [v for v, _ in d.folds] or [d.train[0]]
+    labels = [v for v, _ in d.folds] or d.train
     fits = [ref, *(c for c in cands.values() if not c.diverged)]
     total = 0.0
     for lab in labels:
@@ -845,7 +862,8 @@ def diagnose(
     seed: int = 0,
     min_gain: float = 0.5,
     min_gain_next: float = 0.5,
-    gap_factor: float = 1.5,
+    gap_factor: float = 1.2,
+    criterion: str = CRITERIA[0],
     polish: bool = True,
     agree_rtol: float = 1e-3,
     max_extensions: int = 2,
@@ -881,7 +899,12 @@ def diagnose(
     seed : root of every random stream (each job's stream is keyed by its name).
     min_gain : share of the criterion's gap above its floor the first effect must close.
     min_gain_next : the same for a further effect.
-    gap_factor : a criterion below ``gap_factor`` times its floor counts as "at the floor".
+    gap_factor : a criterion below ``gap_factor`` times its floor counts as "at the floor" (1.2:
+        the no-effect sets of the blind study's tuning seeds stay below 1.11 on FPE, and their floor
+        is measured on the same residuals, so noise does not move the ratio).
+    criterion : ``"fpe"`` (Akaike's final prediction error of the fit to every training
+        experiment) or ``"cv"`` (leave-one-training-experiment-out cross-validation; FPE with one
+        training experiment); module docstring, step 2c.
     polish : refine every DE fit by least squares (:mod:`pipeline.polish`).
     agree_rtol : seeds agree when their training costs are within this relative tolerance.
     max_extensions : continuations of disagreeing seeds at most.
@@ -925,6 +948,8 @@ def diagnose(
         raise ValueError("candidates is empty: the diagnosis needs at least one effect to consider")
     for e in cand:
         effects.parse_name(f"{nominal}+{e}")  # refuses unknown or inapplicable effects
+    if criterion not in CRITERIA:
+        raise ValueError(f"diagnose.criterion={criterion!r} is not a criterion; known: {', '.join(CRITERIA)}")
     if seeds < 1 or top_k < 1 or max_effects < 1:
         raise ValueError(
             f"need seeds >= 1, top_k >= 1, max_effects >= 1; got {seeds}, {top_k}, {max_effects}"
@@ -952,6 +977,7 @@ def diagnose(
         min_gain=min_gain,
         min_gain_next=min_gain_next,
         gap_factor=gap_factor,
+        criterion=criterion,
         polish=polish,
         agree_rtol=agree_rtol,
         max_extensions=max_extensions,
@@ -1115,7 +1141,8 @@ def diagnose(
         "leave-one-training-experiment-out cross-validation: sum of eq. 8 MSE on each training "
         "experiment of the model refitted on the others"
         if d.folds
-        else "Akaike's final prediction error of the training cost, C (N_eff + k) / (N_eff - k)"
+        else "Akaike's final prediction error of the training cost over every training experiment, "
+        "C (N_eff + k) / (N_eff - k)"
     )
     fits = {"baseline": base.record()}
     for r_i, rnd in enumerate(rounds, start=1):

@@ -32,6 +32,9 @@ diagnose:
   where_generations: 40
   top_k: 3
   max_effects: 2
+  # training-only criterion: fpe (Akaike's FPE over the training experiments) or cv (leave one
+  # training experiment out); pipeline/diagnose/core.py, step 2c
+  criterion: fpe
   candidates: null
   datasets: 40
   blind_samples: 1500

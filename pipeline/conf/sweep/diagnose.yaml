@@ -15,4 +15,7 @@ diagnose:
   where_generations: 40
   top_k: 3
   max_effects: 2
+  # training-only criterion: fpe (Akaike's FPE over the training experiments) or cv (leave one
+  # training experiment out); pipeline/diagnose/core.py, step 2c
+  criterion: fpe
   candidates: null
