@@ -42,8 +42,8 @@ The datasets of root seed ``s`` are ``SeedSequence((s, i))``. **Tuning seeds 1-9
 looked at while developing the study or adjusting the diagnosis. **Scoring seed 20261224** (the
 default of ``conf/sweep/blind.yaml``): only for the reported figures, never for adjusting anything.
 A scoring seed whose misses led to a change is retired (:data:`RETIRED_SCORING_SEEDS`) and a fresh
-one takes its place: 20261222 scored protocol 2, 20261223 protocol 3 before the training
-visibility.
+one takes its place: 20261222 scored protocol 2; 20261223 scored protocol 3, and its misses led to
+the training visibility and to protocol 4 (the FPE criterion).
 
 Scoring (:func:`score_blind`): confusion matrix of the named effect against the truth, top-1
 accuracy, false-positive rate on the no-effect sets (an effect named where there is none), and the
@@ -74,7 +74,8 @@ SCORING_SEED = 20261224
 TUNING_SEEDS = range(1, 100)
 #: former scoring seeds, now looked at: 20261222 scored protocol 2 with the linear hold, and its
 #: misses showed the two changes of protocol 3 (band-limited hold, measured-noise floor); 20261223
-#: scored protocol 3, and its misses showed mechanisms the training experiments did not show
+#: scored protocol 3, and its misses showed mechanisms the training experiments did not show and a
+#: criterion (cross-validation across levels) that penalised the right family
 RETIRED_SCORING_SEEDS = (20261222, 20261223)
 
 

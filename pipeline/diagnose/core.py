@@ -537,36 +537,34 @@ def _criterion(d: _Diagnosis, stage: str, groups: Mapping[str, _Group]) -> None:
             live[g].crit[k] += float(m) if m is not None and np.isfinite(m) else float("inf")
     else:
         for name, grp in live.items():
-            crit = []
-            k = grp.spec.n_free
-            for res in grp.seeds:
-                residuals = [y - d.predict(res, lab, grp.substeps) for lab, _u, y in d.train_records]
-                if not all(np.all(np.isfinite(r)) for r in residuals):
-                    crit.append(float("inf"))  # a diverged fit: the judge excludes it
-                    continue
-                n_eff = sum(_n_eff(r) for r in residuals)
-                if n_eff <= k + 1:
-                    # not a divergence: the criterion is undefined, and no choice can be made on it
-                    one = len(d.train) == 1
-                    raise Undecidable(
-                        "Akaike's FPE on the "
-                        + (
-                            f"one training experiment {d.train[0]!r}"
-                            if one
-                            else f"training experiments {d.train}"
-                        )
-                        + f" is undefined: the residual ({name}) is so smooth that it counts N_eff = "
-                        f"{n_eff:.1f} independent samples of {sum(r.size for r in residuals)}, not "
-                        f"more than {k} free parameters + 1; "
-                        + (
-                            "give two or more training experiments and diagnose.criterion=cv "
-                            "(cross-validation across them)"
-                            if one
-                            else "use diagnose.criterion=cv (cross-validation across them)"
-                        )
-                    )
-                crit.append(res.best_cost * (n_eff + k) / (n_eff - k))
-            grp.crit = crit
+            grp.crit = [_fpe(d, name, res, grp.spec.n_free, grp.substeps) for res in grp.seeds]
+
+
+def _fpe(d: _Diagnosis, name: str, res: FitResult, k: int, substeps: int) -> float:
+    """Akaike's final prediction error :math:`C (N_{eff} + k) / (N_{eff} - k)` of one fit over every
+    training experiment (:func:`_n_eff` summed over them); inf for a fit that diverges there.
+    Raises :class:`Undecidable` when :math:`N_{eff} \\le k + 1`."""
+    residuals = [y - d.predict(res, lab, substeps) for lab, _u, y in d.train_records]
+    if not all(np.all(np.isfinite(r)) for r in residuals):
+        return float("inf")  # a diverged fit: the judge excludes it
+    n_eff = sum(_n_eff(r) for r in residuals)
+    if n_eff <= k + 1:
+        # not a divergence: the criterion is undefined, and no choice can be made on it
+        one = len(d.train) == 1
+        raise Undecidable(
+            "Akaike's FPE on the "
+            + (f"one training experiment {d.train[0]!r}" if one else f"training experiments {d.train}")
+            + f" is undefined: the residual ({name}) is so smooth that it counts N_eff = "
+            f"{n_eff:.1f} independent samples of {sum(r.size for r in residuals)}, not "
+            f"more than {k} free parameters + 1; "
+            + (
+                "give two or more training experiments and diagnose.criterion=cv "
+                "(cross-validation across them)"
+                if one
+                else "use diagnose.criterion=cv (cross-validation across them)"
+            )
+        )
+    return res.best_cost * (n_eff + k) / (n_eff - k)
 
 
 def _floor_of(d: _Diagnosis, grp: _Group, label: str) -> dict:

@@ -9,7 +9,7 @@
 # Seed split: the datasets of root seed s are SeedSequence((s, i)).
 #   scoring seed 20261224 (the default below): the reported figures only; never tune on them
 #   (retired: 20261222 scored protocol 2, its misses led to protocol 3; 20261223 scored protocol 3,
-#   its misses led to the training visibility of pipeline/diagnose/blind.py);
+#   its misses led to the training visibility of pipeline/diagnose/blind.py and to protocol 4);
 #   tuning seeds 1-99 (seed=N on the command line): anything looked at while developing or adjusting.
 #
 #   python -m pipeline +sweep=blind                                   # both nominals, scoring seed
