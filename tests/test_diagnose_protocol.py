@@ -416,3 +416,16 @@ def test_an_undefined_fpe_over_several_training_experiments_names_cross_validati
         diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
     dg = diagnose(ds, "linear", "high", fit=fit_local(ds), criterion="cv", **SMALL)
     assert "cross-validation" in dg["chosen_by"]["criterion"] and dg["effect"] == "cubic_stiffness"
+
+
+def test_a_training_gap_of_a_third_over_its_floor_names_the_effect():
+    """A weak cubic spring leaves the nominal's FPE about 1.3 times its floor (the floor is measured
+    on the same residuals, so the no-effect sets of the blind study stay within 1.11): significant at
+    the default gap factor 1.2, and `none` at the former 1.5."""
+    ds = linear_dataset("cubic_stiffness", {"k3": 0.008 * 6680 / 1.2e-3**2}, n=1500)
+    dg = diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL)
+    ch = dg["chosen_by"]
+    assert 1.2 < ch["reference"]["value"] / ch["floor"] < 1.5
+    assert dg["effect"] == "cubic_stiffness" and ch["significant"] is True
+    strict = diagnose(ds, "linear", "high", fit=fit_local(ds), gap_factor=1.5, **SMALL)
+    assert strict["effect"] == "none" and strict["chosen_by"]["significant"] is False
