@@ -460,9 +460,9 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str, *, load_steps: bool = F
     labels = list(next(iter(preds.values()))[1])
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False)
-    n_win = max(len(per_exp[e][1]) for _, per_exp in preds.values() for e in per_exp) if load_steps else None
-    n_win = n_win or round(WINDOW_S * fs)
-    unit = "load step" if load_steps else "s"
+    longest = max(len(per_exp[e][1]) for _, per_exp in preds.values() for e in per_exp)
+    n_win = longest if load_steps else round(WINDOW_S * fs)
+    unit = "load steps" if load_steps else "s"
     spans: dict[str, list[str]] = {}  # the window shown, and the experiments shown over it
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
@@ -473,7 +473,7 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str, *, load_steps: bool = F
             axes[r, c].plot(t, p[mid : mid + n_win], **FIT_STYLE, label="model")
             axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
             if r == 0:
-                total = f"{len(y) / fs:.3g} {unit}s" if load_steps else f"{len(y) / fs:.3g} s"
+                total = f"{len(y) / fs:.3g} {unit}"
                 part = "the whole" if len(t) == len(y) else f"t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of the"
                 spans.setdefault(f"{part} {total}", []).append(e)
         axes[r, 0].set_ylabel(signal_label(ds, "output"), fontsize=8)
