@@ -37,6 +37,7 @@ from omegaconf.errors import (
 )
 from omegaconf.nodes import BooleanNode
 
+from pipeline.data import AUTO_HOLD
 from pipeline.de import check_settings
 from pipeline.models import get_model, model_names
 from pipeline.models.base import HOLDS
@@ -446,8 +447,12 @@ def _data_config(values: dict) -> DataConfig:
         raise ConfigError("data=file needs data.path=FILE")
     if data.kind == "file" and not Path(str(data.path)).exists():
         raise ConfigError(f"data.path={data.path!r} does not exist")
-    if data.input_hold not in HOLDS:
-        raise ConfigError(f"data.input_hold={data.input_hold!r} is not one of {', '.join(HOLDS)}")
+    if data.kind == "simulated" and data.input_hold == AUTO_HOLD:
+        data = replace(data, input_hold="zoh")  # the simulated records are generated held
+    if data.input_hold not in (*HOLDS, AUTO_HOLD):
+        raise ConfigError(
+            f"data.input_hold={data.input_hold!r} is not one of {', '.join((*HOLDS, AUTO_HOLD))}"
+        )
     return data
 
 

@@ -21,6 +21,11 @@ Optional parts of the layout:
   becomes the weighted sum over the weighted variance (:mod:`pipeline.models.base`). Several
   experiments may be views of one record with different weights (fit the first 60 %, score the
   rest, both simulated from the record's start): :func:`window_views` makes them.
+- **the input hold** ``input_hold``, an attribute, one of
+  :data:`pipeline.models.inputs.HOLDS`: how the record's input is best reconstructed between samples,
+  declared by a loader that knows how the record was measured (``"bandlimited"`` for an
+  anti-aliased record of a continuous signal). ``data.input_hold=auto`` (the default for a file)
+  takes it (:func:`resolve_hold`); a dataset that declares none is held (``"zoh"``).
 - **periodic experiments** ``periodic (experiment)``, a boolean coordinate: the experiment is one
   period of a periodic steady state. It is simulated over ``data.periods`` periods from rest and
   compared on the last, so its MSE and fit are steady-state figures.
@@ -80,6 +85,8 @@ from typing import NamedTuple
 import numpy as np
 import xarray as xr
 
+from pipeline.models.inputs import HOLDS
+
 #: largest allowed deviation of a time stamp from ``time[0] + i / fs``, as a fraction of ``1 / fs``
 TIME_TOL = 1e-3
 #: ... plus this many units in the last place of the largest time stamp (float precision)
@@ -94,6 +101,10 @@ RESERVED = ("input", "output", "weight", "periodic", "time", "experiment", "n_sa
 EXTENSIONS = (".zarr", ".nc", ".csv")
 CSV_COLUMNS = ("experiment", "time", "input", "output")
 DATA_VARS = ("input", "output")
+#: the attribute in which a dataset declares its input hold (:func:`resolve_hold`)
+HOLD_ATTR = "input_hold"
+#: ``data.input_hold`` that takes the dataset's declared hold
+AUTO_HOLD = "auto"
 
 
 def __getattr__(name: str) -> tuple[str, ...]:
@@ -258,6 +269,9 @@ def validate(ds: xr.Dataset) -> xr.Dataset:
         if not (np.issubdtype(dtype, np.floating) or np.issubdtype(dtype, np.integer)):
             raise ValueError(f"{_show(v)} must hold real numbers; got dtype {dtype}")
     check_kinds(ds.attrs["input_kind"], ds.attrs["output_kind"])
+    if HOLD_ATTR in ds.attrs and ds.attrs[HOLD_ATTR] not in HOLDS:
+        bad = ds.attrs[HOLD_ATTR]
+        raise ValueError(f"attribute {HOLD_ATTR!r} = {bad!r} is not one of {', '.join(HOLDS)}")
     fs = _check_fs(ds.attrs["fs"])
     labels = _labels(ds)
     if labels.size == 0:
@@ -514,6 +528,17 @@ def experiment_arrays(
     ``[(label, u, y), ...]`` with ``u``, ``y`` float (N_e,) arrays.
     """
     return [(r.label, r.input, r.output) for r in records(ds, labels)]
+
+
+def resolve_hold(requested: str, ds: xr.Dataset | None) -> str:
+    """The input hold a fit of ``ds`` uses: ``requested`` (``data.input_hold``), or for
+    ``"auto"`` the hold the dataset declares in its attribute ``input_hold`` (its loader knows how
+    the record was measured), ``"zoh"`` where it declares none or there is no dataset (the
+    simulated studies, whose inputs are held).
+    """
+    if requested != AUTO_HOLD:
+        return requested
+    return str(ds.attrs.get(HOLD_ATTR, "zoh")) if ds is not None else "zoh"
 
 
 def records(ds: xr.Dataset, labels: str | Iterable[str] | None = None) -> list[Record]:

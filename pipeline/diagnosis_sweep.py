@@ -20,11 +20,11 @@ import xarray as xr
 
 from pipeline.cluster import executor
 from pipeline.config import AppConfig, ConfigError
-from pipeline.data import experiment_arrays
+from pipeline.data import resolve_hold
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.core import Undecidable
-from pipeline.diagnose.fitting import FitJob, FitResult, result_from_run, run_spec
+from pipeline.diagnose.fitting import FitJob, FitResult, fit_records, result_from_run, run_spec
 from pipeline.models import effects, effects_motion
 from pipeline.runner import RunSpec
 from pipeline.schema import DATA_VARIABLES, FINISHED, VARIABLES, spec_coords, string_array
@@ -82,7 +82,7 @@ class StoreFitter:
         prefix: str = "",
     ):
         self.path, self.app, self.dataset, self.ex, self.prefix = Path(path), app, dataset, ex, prefix
-        self.records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
+        self.records = fit_records(dataset)
         self.nominal = app.model.name
         # a motion-driven nominal's fits read the record's input kind (displacement or velocity)
         kind = effects_motion.kind_kwargs(self.nominal, dataset.attrs["input_kind"])
@@ -208,6 +208,7 @@ def run_diagnose(app: AppConfig, *, on_accept: Callable[[], None] | None = None)
         raise ConfigError(str(err)) from err
     if dataset is None:
         raise ConfigError("+sweep=diagnose needs a measured dataset: data.path=FILE")
+    app = replace(app, data=replace(app.data, input_hold=resolve_hold(app.data.input_hold, dataset)))
     labels = [str(e) for e in dataset.experiment.values]
     if app.diagnose.heldout not in labels:
         raise ConfigError(

@@ -38,7 +38,7 @@ import xarray as xr
 from tqdm import tqdm
 
 from pipeline.cluster import executor
-from pipeline.data import check_identifiable, describe
+from pipeline.data import check_identifiable, describe, resolve_hold
 from pipeline.data import records as data_records
 from pipeline.databox import resolve as resolve_box
 from pipeline.models import get_model
@@ -781,6 +781,7 @@ def run(
     t0 = time.perf_counter()
     try:  # everything that can be wrong with the input is found here, before anything is created
         dataset = load_dataset(app)
+        app = replace(app, data=replace(app.data, input_hold=resolve_hold(app.data.input_hold, dataset)))
         if dataset is not None:
             check_models_fit_data(app, dataset)
             app = resolve_box(app, dataset)  # the data box where the user set no bounds

@@ -70,7 +70,7 @@ CLI_REFUSALS = [
             "diagnose.heldout=x",
             "data.input_hold=spline",
         ],
-        "error: data.input_hold='spline' is not one of zoh, linear, bandlimited",
+        "error: data.input_hold='spline' is not one of zoh, linear, bandlimited, auto",
     ),
 ]
 

@@ -310,6 +310,17 @@ def test_validate_returns_the_dataset_and_rejects_non_datasets():
         data.validate(xr.DataArray([1.0]))
 
 
+def test_a_declared_input_hold_is_validated_and_resolves_auto():
+    ds = small()
+    assert data.resolve_hold("auto", ds) == "zoh" and data.resolve_hold("auto", None) == "zoh"
+    ds.attrs["input_hold"] = "bandlimited"
+    assert data.resolve_hold("auto", data.validate(ds)) == "bandlimited"
+    assert data.resolve_hold("linear", ds) == "linear"
+    ds.attrs["input_hold"] = "cubic"
+    with pytest.raises(ValueError, match="attribute 'input_hold' = 'cubic' is not one of zoh"):
+        data.validate(ds)
+
+
 # ------------------------------------------------------------------------------------------- layout additions
 
 

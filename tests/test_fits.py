@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import ConfigError
-from pipeline.data import make_dataset, save
+from pipeline.data import load, make_dataset, save
 from pipeline.models import get_model
 from pipeline.results import open_results
 from pipeline.signals import gaussian_force
@@ -103,3 +103,24 @@ def test_a_fixed_parameter_is_stored_with_its_value_as_its_box(three_levels, tmp
     np.testing.assert_array_equal(hi[:, m], app.model.reference[m])
     free = [i for i in range(len(app.model.param_names)) if i != m]
     assert np.all(hi[:, free] > lo[:, free])  # searched: a box (here the data's)
+
+
+def test_a_dataset_declares_its_input_hold_and_the_command_line_wins(three_levels, tmp_path):
+    """``data.input_hold=auto`` (a file's default) fits with the hold the dataset declares; the
+    stored MSEs are those of that hold, and an explicit hold on the command line wins."""
+    declared = load(three_levels)
+    declared.attrs["input_hold"] = "linear"
+    path = save(declared, tmp_path / "declared.nc")
+    model = get_model("linear")
+    for extra, hold in (([], "linear"), (["data.input_hold=zoh"], "zoh")):
+        out = tmp_path / (hold + "_run")
+        app = app_for(["+sweep=identify", f"data.path={path}", "model=linear", *SMALL, *extra], out)
+        ds = open_results(run(app, progress=False)).load()
+        assert ds.attrs["input_hold"] == hold
+        r = ds.sel(run="identify/all/seed=0000")
+        best = r.best_params.isel(generation=-1).values
+        u, y = ds.data_input.sel(experiment="mid").values, ds.data_output.sel(experiment="mid").values
+        mse = float(model.cost(best, u, y, 0.004, hold=hold))
+        np.testing.assert_allclose(float(r.mse.sel(experiment="mid")), mse, rtol=1e-10)
+    other = float(model.cost(best, u, y, 0.004, hold="linear"))
+    assert abs(other - mse) > 1e-6 * mse  # the two holds give different figures: the check can fail

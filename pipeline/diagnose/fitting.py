@@ -20,7 +20,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import xarray as xr
 
-from pipeline.data import experiment_arrays
+from pipeline.data import Record
+from pipeline.data import records as data_records
 from pipeline.de import check_settings
 from pipeline.models import effects_motion, get_model
 from pipeline.objective import check_bounds
@@ -155,7 +156,8 @@ def run_spec(
     Parameters
     ----------
     job : the fit.
-    records : every experiment of the dataset as ``(label, input, output)``.
+    records : every experiment of the dataset as ``(label, input, output)`` or
+        :class:`pipeline.data.Record` (:func:`fit_records`: with its sample weights).
     data : sampling settings (``fs``); the job's substeps and input hold override it.
     root_seed : the root of the run's generators; with ``key`` (the job's key by default) it fixes DE.
     """
@@ -226,6 +228,15 @@ def result_from_run(run: xr.Dataset, job: FitJob) -> FitResult:
     )
 
 
+def fit_records(dataset: xr.Dataset) -> tuple[Record, ...]:
+    """Every experiment of ``dataset`` as the diagnosis fits and scores it: input, output and its
+    sample weights (a held-out score window: :func:`pipeline.diagnose.checks.check_diagnosable`
+    refuses weighted training experiments), without extra channels (the effect library reads the
+    record's input kind alone, as the diagnosis's own predictions do) and simulated once from rest.
+    """
+    return tuple(Record(r.label, r.input, r.output, weight=r.weight) for r in data_records(dataset))
+
+
 def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
     """Run one job on ``dataset`` through :func:`pipeline.runner.run_one` (pure: no I/O; all
     randomness from the job's seed and key).
@@ -239,7 +250,7 @@ def run_fit(job: FitJob, dataset: xr.Dataset) -> FitResult:
     -------
     FitResult
     """
-    records = tuple((str(lab), u, y) for lab, u, y in experiment_arrays(dataset))
+    records = fit_records(dataset)
     # a motion-driven model reads the record's input kind (displacement or velocity)
     kind = effects_motion.kind_kwargs(job.model, dataset.attrs["input_kind"])
     data = DataConfig(

@@ -5,8 +5,10 @@ path: ???
 seed: 0
 substeps: 1
 # between samples the input is held (zoh), interpolated linearly (linear) or band-limited
-# (bandlimited: a record of a continuous input without content above Nyquist; see the README)
-input_hold: zoh
+# (bandlimited: a record of a continuous input without content above Nyquist; see the README);
+# auto takes the hold the dataset declares (its attribute input_hold, written by its loader), zoh
+# where it declares none (a CSV, a dataset written by hand)
+input_hold: auto
 # an experiment marked periodic (one period of a steady state) is simulated over this many
 # periods from rest and scored on the last
 periods: 3

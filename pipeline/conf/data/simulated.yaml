@@ -9,8 +9,10 @@ seed: 0
 # RK4 steps per sample, for the data and the model alike
 substeps: 1
 # between samples the input is held (zoh), interpolated linearly (linear) or band-limited
-# (bandlimited: a record of a continuous input without content above Nyquist; see the README)
-input_hold: zoh
+# (bandlimited: a record of a continuous input without content above Nyquist; see the README).
+# auto: zoh for the simulated records (generated held); with data.path=FILE (no data=file), the
+# hold the file declares, as data=file does
+input_hold: auto
 # an experiment marked periodic (one period of a steady state) is simulated over this many
 # periods from rest and scored on the last
 periods: 3
