@@ -144,6 +144,8 @@ def silverbox(root: str | Path | None = None, *, remove_offset: bool = True) -> 
             "output_offset": off_y,
             "schroeder_input_offset": s_off_u,
             "schroeder_output_offset": s_off_y,
+            # anti-aliased records of a continuous excitation (the benchmark's own description)
+            data.HOLD_ATTR: "bandlimited",
         },
     )
     return ds.assign_coords(
@@ -187,6 +189,8 @@ def boucwen_benchmark(root: str | Path | None = None) -> xr.Dataset:
         "displacement",
         attrs={
             "source": "Bouc-Wen benchmark (Noël & Schoukens 2016), official test signals",
+            # its multisine and sweep are continuous signals sampled below Nyquist (class docstring)
+            data.HOLD_ATTR: "bandlimited",
             "input_units": "N",
             "output_units": "m",
         },
@@ -199,9 +203,19 @@ def mr_damper_keio(root: str | Path | None = None, *, flip_force: bool = True) -
     constant 1.25 V, measured at Keio University; input damper velocity (cm/s), output damper force
     (N), Ts = 0.005 s (fs 200 Hz).
 
-    Experiments ``estimation`` (samples 0-1999) and ``validation`` (2000-3498, 1499 samples, padded),
-    the split of the MATLAB example. Each is re-timed from 0; ``start_index`` records where it
-    starts in the 3499-sample record.
+    Experiments, the split of the MATLAB example (estimation on samples 0-1999, validation on
+    2000-3498):
+
+    - ``estimation``: samples 0-1999;
+    - ``validation``: the whole 3499-sample record, weighted 0 on samples 0-1999 and 1 on the 1499
+      after them (:func:`pipeline.data.window_views`). The validation part continues the
+      estimation part: simulated from the record's start, a model enters it with the hysteretic
+      state and the displacement origin the motion gave it, not from rest at an arbitrary origin.
+      Only the validation samples are scored, and a fit on ``estimation`` never sees them.
+
+    Hold: the velocity was estimated from a 1 kHz displacement record at the 5 ms period, a
+    smooth signal (99.9 % of its power below 43 Hz, the Nyquist frequency 100 Hz), so the dataset
+    declares ``input_hold = "bandlimited"`` (:func:`pipeline.data.resolve_hold`).
 
     Departure from the layout: the specimen is driven kinematically and its force is measured, the
     reverse of the force-driven oscillators in the registry. The layout's kinds cannot say that,
@@ -226,21 +240,26 @@ def mr_damper_keio(root: str | Path | None = None, *, flip_force: bool = True) -
     sign = -1.0 if flip_force else 1.0
     v, force = f["V_cm_per_s"], sign * f["F_N"]
     n_est = int(f["n_estimation"])
+    validation_w = np.ones(v.size)
+    validation_w[:n_est] = 0.0
     ds = data.make_dataset(
-        {"estimation": v[:n_est], "validation": v[n_est:]},
-        {"estimation": force[:n_est], "validation": force[n_est:]},
+        {"estimation": v[:n_est], "validation": v},
+        {"estimation": force[:n_est], "validation": force},
         1.0 / float(f["Ts"]),
         "velocity",
         "force",
+        weights={"validation": validation_w},
         attrs={
             "source": "MATLAB System Identification Toolbox mrdamper (Wang, Sano, Chen & Huang 2009)",
             "input_units": "cm/s",
             "output_units": "N",
             "kinds_note": "velocity input and force output (motion-driven damper)",
             "force_sign": int(sign),
+            "validation_scored_from": n_est,
+            data.HOLD_ATTR: "bandlimited",
         },
     )
-    return ds.assign_coords(start_index=("experiment", np.array([0, n_est])))
+    return ds.assign_coords(start_index=("experiment", np.array([0, 0])))
 
 
 #: force at which the ransim_u load cell saturates (its README: 217 samples sit exactly there)

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from pipeline.models.base import Model
+from pipeline.models.base import Model, mse, weighted_norm
 
 PENALTY_WEIGHT = 20.0
 
@@ -85,18 +85,39 @@ def full_vectors(pop: np.ndarray, full_params: np.ndarray | None, free: np.ndarr
 
 class _Unprepared:
     """A record of a model without the prepared path (the augmented models of
-    :mod:`pipeline.models.effects`): every call validates and simulates through ``model.cost``."""
+    :mod:`pipeline.models.effects`): every call validates and simulates through the model. With
+    sample ``weight`` the cost is the weighted eq. 8 of :func:`pipeline.models.base.mse` (a
+    held-out score window of the diagnosis), as the prepared path computes it."""
 
-    def __init__(self, model: Model, u: np.ndarray, ref: np.ndarray, dt: float, substeps: int, hold: str):
+    def __init__(
+        self,
+        model: Model,
+        u: np.ndarray,
+        ref: np.ndarray,
+        dt: float,
+        substeps: int,
+        hold: str,
+        weight: np.ndarray | None = None,
+    ):
         self.model, self.u, self.ref, self.dt, self.substeps, self.hold = model, u, ref, dt, substeps, hold
-        self.norm = self.ref.shape[0] * float(np.var(self.ref))
+        self.weight = None if weight is None else np.asarray(weight, dtype=float)
+        self.norm = weighted_norm(self.ref, self.weight)
+        self.wsum = float(self.ref.size if weight is None else np.sum(self.weight))
+
+    def _simulate(self, pop: np.ndarray) -> np.ndarray:
+        return self.model.simulate(pop, self.u, self.dt, substeps=self.substeps, hold=self.hold)
 
     def cost(self, pop: np.ndarray) -> np.ndarray:
-        return self.model.cost(pop, self.u, self.ref, self.dt, substeps=self.substeps, hold=self.hold)
+        if self.weight is None:
+            return self.model.cost(pop, self.u, self.ref, self.dt, substeps=self.substeps, hold=self.hold)
+        return mse(self.ref, self._simulate(pop), self.weight)
 
     def residuals(self, pop: np.ndarray) -> np.ndarray:
-        pred = self.model.simulate(pop, self.u, self.dt, substeps=self.substeps, hold=self.hold)
-        return (self.ref - pred) * np.sqrt(100.0 / self.norm)
+        pred = self._simulate(pop)
+        if self.weight is None:
+            return (self.ref - pred) * np.sqrt(100.0 / self.norm)
+        keep = self.weight > 0
+        return (self.ref[keep] - pred[..., keep]) * np.sqrt(100.0 * self.weight[keep] / self.norm)
 
     def score(self, params: np.ndarray) -> tuple[float, float, float]:
         value = float(self.cost(np.asarray(params, dtype=float)[None])[0])
@@ -105,7 +126,7 @@ class _Unprepared:
         return (
             value,
             float(100.0 * (1.0 - np.sqrt(value / 100.0))),
-            float(np.sqrt(value / 100.0 * self.norm / self.ref.size)),
+            float(np.sqrt(value / 100.0 * self.norm / self.wsum)),
         )
 
 
@@ -202,11 +223,9 @@ def summed_cost(
     for e in range(n):
         u, r = np.asarray(inputs[e], float), np.asarray(references[e], float)
         if model.prepare is None:
-            if weights[e] is not None or channels[e] or periodic[e] or warmup:
-                raise ValueError(
-                    f"model {model.name!r} takes no weights, channels, periodic records or warm-up"
-                )
-            parts.append(_Unprepared(model, u, r, dt, substeps, hold))
+            if channels[e] or periodic[e] or warmup:
+                raise ValueError(f"model {model.name!r} takes no channels, periodic records or warm-up")
+            parts.append(_Unprepared(model, u, r, dt, substeps, hold, weights[e]))
             continue
         parts.append(
             model.prepare(

@@ -89,6 +89,28 @@ def test_checks_refuse_labels_and_kinds():
     check_diagnosable(ds, "linear", "high")  # a sound dataset passes
 
 
+def test_checks_take_weights_on_the_heldout_experiment_only():
+    """The held-out experiment may be a score window; a weighted training experiment is refused
+    (every choice reads whole training residuals), and so is a window too short to judge."""
+    (u1, y1), (u2, y2) = _record(300, 1), _record(300, 2)
+    w = np.r_[np.zeros(150), np.ones(150)]
+
+    def weighted(label, weight):
+        return make_dataset(
+            {"low": u1, "high": u2}, {"low": y1, "high": y2}, 250.0, "force", "displacement",
+            weights={label: weight},
+        )  # fmt: skip
+
+    check_diagnosable(weighted("high", w), "linear", "high")
+    with pytest.raises(ValueError, match=r"training experiment 'low' has sample weights .*heldout=low"):
+        check_diagnosable(weighted("low", w), "linear", "high")
+    with pytest.raises(ValueError, match=r"training experiment 'low' has sample weights"):
+        diagnose(weighted("low", w), "linear", "high", fit=_never)
+    short = np.r_[np.zeros(300 - MIN_SAMPLES + 1), np.ones(MIN_SAMPLES - 1)]
+    with pytest.raises(ValueError, match=rf"'high' has {MIN_SAMPLES - 1} weighted samples"):
+        check_diagnosable(weighted("high", short), "linear", "high")
+
+
 def test_the_shortest_accepted_experiment_runs_through(tmp_path):
     """An experiment of exactly MIN_SAMPLES is accepted and the diagnosis completes (no crash in the
     spectra or the residual tests); one sample fewer is refused."""

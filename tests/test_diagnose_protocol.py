@@ -429,3 +429,38 @@ def test_a_training_gap_of_a_third_over_its_floor_names_the_effect():
     assert dg["effect"] == "cubic_stiffness" and ch["significant"] is True
     strict = diagnose(ds, "linear", "high", fit=fit_local(ds), gap_factor=1.5, **SMALL)
     assert strict["effect"] == "none" and strict["chosen_by"]["significant"] is False
+
+
+def test_a_weighted_heldout_is_simulated_from_its_start_and_scored_on_its_weighted_samples():
+    """A held-out score window (weights 0, then 1: the Keio validation part after its estimation
+    part) is judged on the weighted samples alone: what the unweighted stretch measured is never
+    read, however wrong, and the training choice is unchanged."""
+    from pipeline.data import records
+    from pipeline.models import get_model
+    from tests.test_diagnose import FS
+
+    recs = records(linear_dataset("cubic_stiffness", CUBIC))
+    inputs = {r.label: r.input for r in recs}
+    n = inputs["high"].size
+    w = np.r_[np.zeros(n // 2), np.ones(n - n // 2)]
+    outputs = {r.label: r.output for r in recs}
+    y = outputs["high"]
+    nonsense = y.copy()
+    nonsense[: n // 2] = 40.0 * np.std(y) * np.sin(0.05 * np.arange(n // 2))  # never scored
+    runs = []
+    for held in (y, nonsense):
+        ds = make_dataset(inputs, {**outputs, "high": held}, FS, "force", "displacement", weights={"high": w})
+        runs.append(diagnose(ds, "linear", "high", fit=fit_local(ds), **SMALL))
+    a, b = runs
+    assert a["effect"] == b["effect"] == "cubic_stiffness"
+    assert a["gap"] == b["gap"] and a["baseline"] == b["baseline"] and a["refit"] == b["refit"]
+    # the held-out figure is the baseline's weighted MSE, simulated from the record's start
+    base = b["baseline"]
+    p = np.array([base["params"][k] for k in ("m", "c", "k")])
+    model = get_model("linear")
+    on_window = float(model.cost(p, inputs["high"], nonsense, DT, weight=w, substeps=base["substeps"]))
+    np.testing.assert_allclose(base["mse"]["high"], on_window, rtol=1e-9)
+    # ... and the unweighted figures of the two records differ: a check that reads them can fail
+    whole = [float(model.cost(p, inputs["high"], r, DT, substeps=base["substeps"])) for r in (y, nonsense)]
+    assert abs(whole[0] - whole[1]) > 1.0
+    assert b["gap"]["floor"] < b["gap"]["after"] < b["gap"]["before"]

@@ -40,6 +40,7 @@ def test_silverbox_experiments(silverbox):
     ds = silverbox
     assert ds.attrs["fs"] == 1e7 / 2**14  # 10 MHz / 2^14 = 610.3515625 Hz
     assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("force", "displacement")
+    assert ds.attrs["input_hold"] == "bandlimited"  # anti-aliased records of a continuous input
     lengths = {lab: int(n) for lab, n in zip(ds["experiment"].values, ds["n_samples"].values, strict=True)}
     assert lengths == {
         "multisine": 105712 - 40650,
@@ -67,6 +68,7 @@ def test_boucwen_benchmark():
     ds = loaders.boucwen_benchmark(folder("boucwen_benchmark"))
     assert ds.attrs["fs"] == 750.0
     assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("force", "displacement")
+    assert ds.attrs["input_hold"] == "bandlimited"
     (_, u_ms, y_ms), (_, u_sw, y_sw) = data.experiment_arrays(ds, ["multisine", "sinesweep"])
     assert u_ms.shape == y_ms.shape == (8192,) and u_sw.shape == y_sw.shape == (153000,)
     assert all(np.isfinite(a).all() for a in (u_ms, y_ms, u_sw, y_sw))
@@ -86,9 +88,18 @@ def test_mr_damper_keio():
     ds = loaders.mr_damper_keio(folder("mr_damper_keio"))
     assert ds.attrs["fs"] == 200.0  # Ts = 0.005 s
     assert (ds.attrs["input_kind"], ds.attrs["output_kind"]) == ("velocity", "force")
-    (_, v_est, f_est), (_, v_val, f_val) = data.experiment_arrays(ds)
-    assert v_est.shape == f_est.shape == (2000,) and v_val.shape == f_val.shape == (1499,)
-    v, f = np.r_[v_est, v_val], np.r_[f_est, f_val]
+    # a smooth velocity estimated from a 1 kHz displacement: the record declares its hold
+    assert ds.attrs["input_hold"] == "bandlimited"
+    assert data.resolve_hold("auto", ds) == "bandlimited" and data.resolve_hold("zoh", ds) == "zoh"
+    est, val = data.records(ds)
+    assert (est.label, val.label) == ("estimation", "validation")
+    assert est.input.shape == (2000,) and val.input.shape == (3499,)
+    # the validation view is the whole record, scored on the 1499 samples after the estimation part
+    assert est.weight is None
+    assert np.array_equal(val.weight, np.r_[np.zeros(2000), np.ones(1499)])
+    assert np.array_equal(val.input[:2000], est.input) and np.array_equal(val.output[:2000], est.output)
+    v, f = val.input, val.output
+    f_val = f[2000:]
     assert np.isfinite(v).all() and np.isfinite(f).all()
     # README: V within about +-15.5 cm/s, F about +-86 N, validation F std 55.5 N, correlation -0.81
     assert np.abs(v).max() == pytest.approx(15.5, abs=0.1)
@@ -98,8 +109,8 @@ def test_mr_damper_keio():
     assert np.corrcoef(v, f)[0, 1] == pytest.approx(0.81, abs=0.005)
     assert ds.attrs["force_sign"] == -1
     recorded = loaders.mr_damper_keio(folder("mr_damper_keio"), flip_force=False)
-    assert np.array_equal(recorded["output"].values[:, :1499], -ds["output"].values[:, :1499])
-    assert list(ds["start_index"].values) == [0, 2000]
+    assert np.array_equal(recorded["output"].values, -ds["output"].values, equal_nan=True)
+    assert list(ds["start_index"].values) == [0, 0]
 
 
 def test_command_line_writes_a_loadable_dataset(tmp_path):
@@ -120,7 +131,7 @@ def test_command_line_writes_a_loadable_dataset(tmp_path):
     )
     assert "wrote mr_damper_keio" in done.stdout and "data.input_kind=velocity" in done.stdout
     csv = data.load(out, input_kind="velocity", output_kind="force")
-    assert list(csv["n_samples"].values) == [2000, 1499]
+    assert list(csv["n_samples"].values) == [2000, 3499]
 
 
 def test_cut_segment():

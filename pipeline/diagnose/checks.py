@@ -16,6 +16,11 @@ the experiment and the reason.
    (:func:`pipeline.diagnose.gap.welch`), and the residual tests correlate at lags
    ``-LAGS..LAGS`` (:data:`pipeline.diagnose.where.LAGS`), which need more than ``2 LAGS + 1``
    samples; an experiment of 3 samples beside one of 3000 is refused here.
+6. sample weights on the held-out experiment only: the held-out one is scored on its weighted
+   samples (a score window after a stretch simulated from the record's start, a mask), but every
+   choice reads whole training residuals (their spectra, lags and effective length), so a
+   weighted training experiment is refused; the held-out's weighted samples must number
+   :data:`MIN_SAMPLES` at least.
 
 Each problem raises a ``ValueError`` (the command line turns it into ``error: ...``, exit code 2).
 """
@@ -25,6 +30,7 @@ from __future__ import annotations
 import xarray as xr
 
 from pipeline.data import check_identifiable, describe
+from pipeline.data import records as data_records
 from pipeline.diagnose.where import LAGS
 from pipeline.models import effects, get_model
 
@@ -77,4 +83,19 @@ def check_diagnosable(dataset: xr.Dataset, nominal: str, heldout: str) -> None:
                 f"experiment {lab!r} has {n} samples; a diagnosis needs at least {MIN_SAMPLES} per "
                 f"experiment (a Welch segment of {WELCH_MIN_SEGMENT} for the noise floor, and more than "
                 f"the {2 * LAGS + 1} lags of the residual tests)"
+            )
+    for rec in data_records(dataset):
+        if rec.weight is None:
+            continue
+        if rec.label != heldout:
+            raise ValueError(
+                f"training experiment {rec.label!r} has sample weights (a mask or a score window); the "
+                "diagnosis chooses on whole training records: hold it out (diagnose.heldout="
+                f"{rec.label}) or fit a copy without weights"
+            )
+        scored = int((rec.weight > 0).sum())
+        if scored < MIN_SAMPLES:
+            raise ValueError(
+                f"held-out experiment {rec.label!r} has {scored} weighted samples; a diagnosis scores "
+                f"at least {MIN_SAMPLES}"
             )

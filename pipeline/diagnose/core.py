@@ -82,6 +82,7 @@ import xarray as xr
 from scipy import stats
 
 from pipeline.data import experiment_arrays
+from pipeline.data import records as data_records
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose import gap as gapmod
 from pipeline.diagnose import priors
@@ -264,6 +265,11 @@ class _Diagnosis:
         self.train = [lab for lab in self.labels if lab != heldout]
         self.train_records = [rec for rec in self.records if rec[0] != heldout]
         self.inputs = {lab: u for lab, u, _ in self.records}
+        # the samples each experiment is scored on: all of them, or the held-out's weighted ones
+        # (a score window after a stretch simulated from the record's start; checks.py)
+        self.scored = {
+            r.label: slice(None) if r.weight is None else r.weight > 0 for r in data_records(dataset)
+        }
         # a motion-driven nominal reads the record's input kind (displacement or velocity)
         self.record = effects_motion.kind_kwargs(nominal, dataset.attrs.get("input_kind"))
         self.fs = float(dataset.attrs["fs"])
@@ -1092,9 +1098,11 @@ def diagnose(
 
     # ---- 4. the held-out experiment, read once ----------------------------------------------
     ((_, _u, y_h),) = experiment_arrays(dataset, heldout)
+    s_h = d.scored[heldout]  # simulated from the record's start, judged on its scored samples
     final = cur if accepted else reference
-    pred_before = d.predict(reference.best, heldout, reference.substeps)
-    pred_after = d.predict(final.best, heldout, final.substeps)
+    pred_before = d.predict(reference.best, heldout, reference.substeps)[s_h]
+    pred_after = d.predict(final.best, heldout, final.substeps)[s_h]
+    _u, y_h = _u[s_h], y_h[s_h]
     before = reference.best.mse[heldout]
     after = final.best.mse[heldout] if accepted else before
     floors_h = [
@@ -1116,9 +1124,10 @@ def diagnose(
     nominal_states = {}
     for lab, u, _ in d.records:
         st = effects.states(nominal, theta, u, d.dt, substeps=s0, hold=hold, **d.record)
-        nominal_states[lab] = {"x": st["x"], "v": st["v"]}
-    preds = {lab: d.predict(base.best, lab, s0) for lab in d.labels}
-    where = wheremod.where_maps(d.records, preds, nominal_states, d.fs, matrix=matrix)
+        nominal_states[lab] = {"x": st["x"][d.scored[lab]], "v": st["v"][d.scored[lab]]}
+    preds = {lab: d.predict(base.best, lab, s0)[d.scored[lab]] for lab in d.labels}
+    scored = [(lab, u[d.scored[lab]], y[d.scored[lab]]) for lab, u, y in d.records]
+    where = wheremod.where_maps(scored, preds, nominal_states, d.fs, matrix=matrix)
     where["summary"]["heldout_mse"] = base.best.mse[heldout]
 
     ranking = []

@@ -26,6 +26,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.data import experiment_arrays
+from pipeline.data import records as data_records
 from pipeline.models import effects_motion, get_model
 
 #: seconds of the held-out record shown in the overlay
@@ -144,17 +145,21 @@ def figure_overlay(diagnosis: Mapping, dataset: xr.Dataset, path: Path) -> Path:
         pred1 = m1.simulate(
             p1, u, dt, hold=hold, substeps=int(diagnosis["refit"].get("substeps", 1)), **record
         )
-    n = min(u.size, int(WINDOW_S * fs))
-    t = np.arange(n) * dt
+    # the window opens at the first scored sample (a score window after a simulated stretch)
+    (rec,) = data_records(dataset, heldout)
+    a = 0 if rec.weight is None else int(np.flatnonzero(rec.weight > 0)[0])
+    w = slice(a, min(u.size, a + int(WINDOW_S * fs)))
+    t = np.arange(u.size)[w] * dt
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
-    axes[0].plot(t, y[:n], "k", lw=1.0, label="measured")
-    axes[0].plot(t, pred0[:n], lw=0.9, label=f"baseline ({diagnosis['nominal_model']})")
-    axes[1].plot(t, (y - pred0)[:n], lw=0.8, label="baseline residual")
+    axes[0].plot(t, y[w], "k", lw=1.0, label="measured")
+    axes[0].plot(t, pred0[w], lw=0.9, label=f"baseline ({diagnosis['nominal_model']})")
+    axes[1].plot(t, (y - pred0)[w], lw=0.8, label="baseline residual")
     if pred1 is not None:
-        axes[0].plot(t, pred1[:n], "--", lw=0.9, label=f"refit ({diagnosis['refit']['model']})")
-        axes[1].plot(t, (y - pred1)[:n], lw=0.8, label="refit residual")
-    axes[0].set(ylabel="output", title=f"held-out experiment {heldout!r}")
-    axes[1].set(xlabel="time (s)", ylabel="residual")
+        axes[0].plot(t, pred1[w], "--", lw=0.9, label=f"refit ({diagnosis['refit']['model']})")
+        axes[1].plot(t, (y - pred1)[w], lw=0.8, label="refit residual")
+    unit = f" ({dataset.attrs['output_units']})" if dataset.attrs.get("output_units") else ""
+    axes[0].set(ylabel=f"{dataset.attrs['output_kind']}{unit}", title=f"held-out experiment {heldout!r}")
+    axes[1].set(xlabel="time (s)", ylabel=f"residual{unit}")
     axes[0].legend(fontsize=8)
     axes[1].legend(fontsize=8)
     return _save(fig, path)
