@@ -100,6 +100,34 @@ def bw_rk4_stages(x, v, z, f0, fm, f1, h, hhm, hm, h6m, c, alpha, beta, a):
     return x, v, z
 
 
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def delay_columns(out, shift, hold_first):
+    """A read-out delay in place: ``out[i, m] <- out(i - shift[m], m)``, ``out (N, S)``, by linear
+    interpolation between samples (the ``sensor_delay`` effect, ``shift = tau / dt``). Before the
+    start the value is 0 (a force-driven oscillator at rest before its input starts) or, with
+    ``hold_first``, the first sample (a damper's force at rest need not be 0); past the end the
+    last sample is held (a negative delay)."""
+    n, n_members = out.shape
+    buf = np.empty(n)
+    for m in range(n_members):
+        d = shift[m]
+        if d == 0.0:
+            continue
+        for i in range(n):
+            buf[i] = out[i, m]
+        before = buf[0] if hold_first else 0.0
+        for i in range(n):
+            pos = i - d
+            if pos < 0.0:
+                out[i, m] = before
+            elif pos >= n - 1:
+                out[i, m] = buf[n - 1]
+            else:
+                j = int(pos)
+                a = pos - j
+                out[i, m] = (1.0 - a) * buf[j] + a * buf[j + 1]
+
+
 @njit(inline="always", fastmath=FASTMATH)
 def _bw_rk4_folded(x, v, z, f, h, hhm, hm, h6m, c, alpha, beta, a):
     # the input held over the step (the hand-written kernels below)

@@ -154,7 +154,7 @@ import numpy as np
 from numba import njit
 
 from pipeline.models import _kernels
-from pipeline.models._kernels import DIVERGED, FASTMATH
+from pipeline.models._kernels import DIVERGED, FASTMATH, delay_columns
 from pipeline.models.base import Model, check_params, check_signal, check_step, mse_from_sse
 from pipeline.models.boucwen_damper import PARAM_NAMES as _BOUCWEN_DAMPER_PARAMS
 from pipeline.models.inputs import channel_inputs, check_hold
@@ -543,24 +543,9 @@ def _simulate(q, u, st, dt, substeps, which, out, dead_at, general_n, extra):
                     s[m] = 0.0
                     w[m] = 0.0
                     wd[m] = 0.0
-    # the readout effect: y(t_i - tau) by linear interpolation, 0 before the start
-    buf = np.empty(n_samples)
+    # the readout effect: y(t_i - tau), 0 before the start (at rest until the input starts)
+    delay_columns(out, q[18], False)
     for m in range(n_members):
-        d = q[18, m]
-        if d != 0.0:
-            for i in range(n_samples):
-                buf[i] = out[i, m]
-            for i in range(n_samples):
-                pos = i - d
-                if pos < 0.0:
-                    # at rest before the start (the input starts at t = 0)
-                    out[i, m] = 0.0
-                elif pos >= n_samples - 1:
-                    out[i, m] = buf[n_samples - 1]
-                else:
-                    j = int(pos)
-                    a = pos - j
-                    out[i, m] = (1.0 - a) * buf[j] + a * buf[j + 1]
         for i in range(dead_at[m], n_samples):
             out[i, m] = np.inf
 

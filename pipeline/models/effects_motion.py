@@ -70,7 +70,7 @@ import numpy as np
 from numba import njit
 
 from pipeline.models import effects
-from pipeline.models._kernels import FASTMATH
+from pipeline.models._kernels import FASTMATH, delay_columns
 from pipeline.models.base import Family as _BaseFamily
 from pipeline.models.base import Model, Prepared
 from pipeline.models.boucwen_damper import wen_rate
@@ -113,30 +113,6 @@ def _force(y, u, q, m, which):
 
 #: the one kernel of every motion-driven augmented model (compiled on first call)
 _KERNEL = build_kernel("motion_superset", len(STATE_NAMES), len(CHANNELS), _force, rhs=_rhs)
-
-
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def delay_rows(y, shift):
-    """``y[m, i] <- y[m](i - shift[m])`` in place, ``y (S, M)``, by linear interpolation between
-    samples; held at the first sample before the start and at the last past the end."""
-    n_members, n = y.shape
-    buf = np.empty(n)
-    for m in range(n_members):
-        d = shift[m]
-        if d == 0.0:
-            continue
-        for i in range(n):
-            buf[i] = y[m, i]
-        for i in range(n):
-            pos = i - d
-            if pos <= 0.0:
-                y[m, i] = buf[0]
-            elif pos >= n - 1:
-                y[m, i] = buf[n - 1]
-            else:
-                j = int(pos)
-                a = pos - j
-                y[m, i] = (1.0 - a) * buf[j] + a * buf[j + 1]
 
 
 def _table(fam: effects.Family, sup: np.ndarray) -> np.ndarray:
@@ -186,7 +162,7 @@ class _Delayed(Prepared):
         out = super().simulate_all(params)
         flat = np.ascontiguousarray(out.reshape(-1, out.shape[-1]))
         tau = np.asarray(params, float).reshape(-1, self.family.n_params)[:, self.tau_col]
-        delay_rows(flat, np.ascontiguousarray(tau / self.dt))
+        delay_columns(flat.T, np.ascontiguousarray(tau / self.dt), True)  # a damper's rest force
         return flat.reshape(out.shape)
 
     def sse(self, params: np.ndarray) -> np.ndarray:
