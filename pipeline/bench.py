@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from pipeline.de import differential_evolution
-from pipeline.models import _kernels, boucwen
+from pipeline.models import _kernels, boucwen, integrate
 from pipeline.objective import summed_cost
 
 #: flops of one RK4 step of eq. 11 as the kernel writes it (``_kernels._bw_rk4_folded``; a
@@ -413,11 +413,16 @@ _COMPILE_PROBE = textwrap.dedent(
     u = np.random.default_rng(0).standard_normal(64)
     ref = u.cumsum()
     p = np.tile(boucwen.REFERENCE, (8, 1))
+    from pipeline.models import get_model
+    damper = get_model("boucwen_damper")
+    q = np.tile([1.3, -1.4, -0.5, 375.0, 1.0, 1.0, 123.0, 2.0], (8, 1))
     times = {"import pipeline.models": t1 - t0}
     for name, call in [
         ("boucwen_simulate_scalar", lambda: boucwen.simulate_scalar(p[0], u, 0.004)),
         ("boucwen_simulate_population", lambda: boucwen.simulate(p, u, 0.004)),
         ("boucwen_sse_population", lambda: boucwen.cost(p, u, ref, 0.004)),
+        # a kernel generated from a family's right-hand side (pipeline.models.integrate)
+        ("generated kernel (boucwen_damper)", lambda: damper.simulate(q, u, 0.004, input_kind="velocity")),
     ]:
         t = time.perf_counter(); call(); first = time.perf_counter() - t
         t = time.perf_counter(); call(); again = time.perf_counter() - t
@@ -428,10 +433,13 @@ _COMPILE_PROBE = textwrap.dedent(
 
 
 def compile_times(cache_dir: str | None) -> dict:
-    """Import and first-call compile times of the Bouc-Wen kernels in a fresh interpreter."""
+    """Import and first-call compile times of the Bouc-Wen kernels and of one generated family
+    kernel in a fresh interpreter, both caches (numba's, the generated kernels' files) in
+    ``cache_dir``."""
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
+        env[integrate.CACHE_ENV] = str(Path(cache_dir) / "kernels")
     res = subprocess.run(
         [sys.executable, "-c", _COMPILE_PROBE],
         env=env,
@@ -447,7 +455,10 @@ def section_compile(ctx: Context) -> None:
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as tmp:
         cold = compile_times(tmp)  # empty cache: compiles and writes it
         warm = compile_times(tmp)  # same cache: loads it
-    print("  fresh interpreter, NUMBA_CACHE_DIR = an empty temporary folder (then the same folder again)")
+    print(
+        "  fresh interpreter, NUMBA_CACHE_DIR and PIPELINE_KERNEL_CACHE in an empty temporary folder "
+        "(then the same folder again)"
+    )
     for name, t in cold["times"].items():
         line(name, f"{t:.2f} s", f"(from cache: {warm['times'][name]:.2f} s)")
     line(

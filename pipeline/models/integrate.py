@@ -26,17 +26,37 @@ beyond :data:`~pipeline.models._kernels.DIVERGED` (or NaN) is frozen at zero; it
 previous check on is ``+inf`` and its SSE ``+inf``. Once every member has diverged the SSE loop
 stops.
 
-The generated kernels are not cached on disk (numba's cache keys on a source file, and kernels
-made by a factory share one, a trap met while planning); each process compiles a family's kernel
-once, on its first call (:func:`pipeline.cluster.warm_up` does it before a worker's first run).
+Caching. numba caches machine code per source file, so kernels made by one factory from one
+string would share (and overwrite) one cache entry. Each generated kernel is therefore written to
+a file of its own, named by a digest of everything its code depends on (the generated source, every
+module of :mod:`pipeline.models`, the modules of the family's functions, and the numba and Python
+versions), in :func:`kernel_cache_dir`, and compiled with ``cache=True``: a later process loads the
+machine code instead of compiling again (about 5 s per family). A change to any of those files
+names another file, so a stale kernel is never loaded. Where no cache folder can be written, or
+with ``PIPELINE_KERNEL_CACHE=""``, the kernel is compiled in memory, once per process, on its first
+call (:func:`pipeline.cluster.warm_up` does it before a worker's first run).
 """
 
+import functools
+import hashlib
+import inspect
+import os
+import platform
+import re
+import sys
+import tempfile
+import types
 from collections.abc import Callable
+from pathlib import Path
 
+import numba
 import numpy as np
 from numba import njit
 
 from pipeline.models._kernels import CHECK_EVERY, DIVERGED, FASTMATH
+
+#: environment variable naming the folder of generated kernels ("" turns the disk cache off)
+CACHE_ENV = "PIPELINE_KERNEL_CACHE"
 
 #: readout codes of the kernel's ``mode`` argument
 MODE_SIMULATE, MODE_SSE, MODE_WEIGHTED_SSE = 0, 1, 2
@@ -188,9 +208,69 @@ def build_kernel(
         "step": step,
         "init": init,
     }
-    code = compile(src, f"<pipeline kernel {name}>", "exec")
-    exec(code, scope)  # our own template, no outside text
-    fn = scope["kernel"]
-    fn.__name__ = fn.__qualname__ = f"kernel_{name}"
+    qualname = "kernel_" + re.sub(r"\W", "_", name)
+    src = src.replace("def kernel(", f"def {qualname}(", 1)
+    path = _kernel_file(qualname, src, [f for f in (readout, rhs, step, init) if f is not None])
+    filename = f"<pipeline kernel {name}>" if path is None else str(path)
+    # a module of its own, importable by name: numba's cache finds a kernel's globals through it
+    namespace = types.ModuleType(f"_pipeline_{qualname}_{Path(filename).stem[-24:]}")
+    namespace.__dict__.update(scope, __file__=filename)
+    exec(compile(src, filename, "exec"), namespace.__dict__)  # our own template, no outside text
+    if path is not None:
+        sys.modules[namespace.__name__] = namespace
+    fn = namespace.__dict__[qualname]
     fn.__doc__ = f"Population RK4 kernel of the {name!r} family (see pipeline.models.integrate)."
-    return njit(fastmath=FASTMATH, error_model="numpy")(fn)
+    return njit(fastmath=FASTMATH, error_model="numpy", cache=path is not None)(fn)
+
+
+def kernel_cache_dir() -> Path | None:
+    """The folder generated kernels are written to for numba's disk cache: ``$PIPELINE_KERNEL_CACHE``,
+    else ``pipeline/kernels`` under ``$XDG_CACHE_HOME`` (``~/.cache``); None when it is set empty
+    or cannot be written (the kernels are then compiled in memory)."""
+    env = os.environ.get(CACHE_ENV)
+    if env == "":
+        return None
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    folder = Path(env) if env else base / "pipeline" / "kernels"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder if os.access(folder, os.W_OK) else None
+
+
+@functools.cache
+def _file_digest(path: str) -> bytes:
+    return hashlib.sha256(Path(path).read_bytes()).digest()
+
+
+def _kernel_file(qualname: str, src: str, funcs: list[Callable]) -> Path | None:
+    """The file holding kernel ``src``, named by a digest of what its machine code depends on
+    (module docstring); written once, atomically. None where there is no cache folder."""
+    folder = kernel_cache_dir()
+    if folder is None:
+        return None
+    digest = hashlib.sha256(src.encode())
+    sources = {str(p) for p in Path(__file__).parent.glob("*.py")}
+    for f in funcs:
+        try:
+            sources.add(inspect.getsourcefile(getattr(f, "py_func", f)) or "")
+        except TypeError:
+            return None  # a function with no source file: nothing to key a cache on
+    for p in sorted(sources):
+        if not p or not os.path.isfile(p):
+            return None
+        digest.update(p.encode())
+        digest.update(_file_digest(p))
+    digest.update(f"{numba.__version__} {sys.version} {platform.machine()}".encode())
+    path = folder / f"{qualname}_{digest.hexdigest()[:24]}.py"
+    if not path.exists():
+        try:
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(src)
+            os.chmod(tmp, 0o644)  # readable like any source file (mkstemp makes it private)
+            os.replace(tmp, path)  # another process may have written the same text: same file
+        except OSError:
+            return None
+    return path
