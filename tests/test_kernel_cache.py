@@ -54,20 +54,34 @@ def test_a_later_process_loads_the_kernel_and_gets_the_same_output(tmp_path):
     np.testing.assert_array_equal(a, c)
 
 
+def _jitted(path: Path, name: str, **env):
+    """Function ``name`` of the module file ``path``, jitted, with ``env`` in its globals."""
+    namespace: dict = dict(env)
+    exec(compile(path.read_text(), str(path), "exec"), namespace)
+    return njit(namespace[name])
+
+
 def test_a_changed_dependency_names_another_kernel_file(tmp_path, monkeypatch):
+    """The family's own module, a helper it calls from another module, the generated source: a
+    change to any names another file, so a stale kernel is never loaded."""
     monkeypatch.setenv(integrate.CACHE_ENV, str(tmp_path / "kernels"))
-    module = tmp_path / "toy_rhs.py"
-    module.write_text("def rhs(y, u, q, m):\n    return (u[0] - q[0, m] * y[0],)\n")
-    namespace: dict = {}
-    exec(compile(module.read_text(), str(module), "exec"), namespace)
-    rhs = njit(namespace["rhs"])
+    helper, module = tmp_path / "toy_helper.py", tmp_path / "toy_rhs.py"
+    helper.write_text("def gain(x):\n    return 1.0 * x\n")
+    module.write_text("def rhs(y, u, q, m):\n    return (gain(u[0]) - q[0, m] * y[0],)\n")
+
+    def rhs():
+        return _jitted(module, "rhs", gain=_jitted(helper, "gain"))
+
     src = "def kernel_toy(q):\n    return q\n"
-    first = integrate._kernel_file("kernel_toy", src, [rhs])
+    first = integrate._kernel_file("kernel_toy", src, [rhs()])
     assert first is not None and first.read_text() == src
-    assert integrate._kernel_file("kernel_toy", src, [rhs]) == first  # the same inputs, the same file
-    module.write_text(module.read_text().replace("u[0] -", "2.0 * u[0] -"))
-    integrate._file_digest.cache_clear()
-    assert integrate._kernel_file("kernel_toy", src, [rhs]) != first
-    assert integrate._kernel_file("kernel_toy", src + "\n", [rhs]) != first
+    assert integrate._kernel_file("kernel_toy", src, [rhs()]) == first  # the same inputs, the same file
+    names = {first}
+    for path, old, new in ((helper, "1.0 * x", "2.0 * x"), (module, "- q[0, m]", "+ q[0, m]")):
+        path.write_text(path.read_text().replace(old, new))
+        integrate._file_digest.cache_clear()
+        names.add(integrate._kernel_file("kernel_toy", src, [rhs()]))
+    names.add(integrate._kernel_file("kernel_toy", src + "\n", [rhs()]))
+    assert len(names) == 4 and None not in names
     monkeypatch.setenv(integrate.CACHE_ENV, "")
-    assert integrate._kernel_file("kernel_toy", src, [rhs]) is None
+    assert integrate._kernel_file("kernel_toy", src, [rhs()]) is None

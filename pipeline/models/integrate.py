@@ -28,13 +28,14 @@ stops.
 
 Caching. numba caches machine code per source file, so kernels made by one factory from one
 string would share (and overwrite) one cache entry. Each generated kernel is therefore written to
-a file of its own, named by a digest of everything its code depends on (the generated source, every
-module of :mod:`pipeline.models`, the modules of the family's functions, and the numba and Python
-versions), in :func:`kernel_cache_dir`, and compiled with ``cache=True``: a later process loads the
-machine code instead of compiling again (about 5 s per family). A change to any of those files
-names another file, so a stale kernel is never loaded. Where no cache folder can be written, or
-with ``PIPELINE_KERNEL_CACHE=""``, the kernel is compiled in memory, once per process, on its first
-call (:func:`pipeline.cluster.warm_up` does it before a worker's first run).
+a file of its own, named by a digest of everything its code depends on (the generated source,
+every module of :mod:`pipeline.models`, the modules of the family's functions and of the numba
+functions they call, and the numba and Python versions), in :func:`kernel_cache_dir`, and compiled
+with ``cache=True``: a later process loads the machine code instead of compiling again (about 5 s
+per family). A change to any of those files names another file, so a stale kernel is never
+loaded. Where no cache folder can be written, or with ``PIPELINE_KERNEL_CACHE=""``, the kernel is
+compiled in memory, once per process, on its first call (:func:`pipeline.cluster.warm_up` does it
+before a worker's first run).
 """
 
 import functools
@@ -244,6 +245,20 @@ def _file_digest(path: str) -> bytes:
     return hashlib.sha256(Path(path).read_bytes()).digest()
 
 
+def _jit_sources(funcs: list[Callable]) -> set[str]:
+    """The source files of ``funcs`` and of every numba function they reach through their globals
+    (a helper of a helper): what the kernel's machine code is compiled from."""
+    seen, files, todo = set(), set(), list(funcs)
+    while todo:
+        fn = getattr(todo.pop(), "py_func", None)
+        if fn is None or id(fn) in seen:
+            continue
+        seen.add(id(fn))
+        files.add(inspect.getsourcefile(fn) or "")
+        todo += [g for g in fn.__globals__.values() if isinstance(g, numba.core.registry.CPUDispatcher)]
+    return files
+
+
 def _kernel_file(qualname: str, src: str, funcs: list[Callable]) -> Path | None:
     """The file holding kernel ``src``, named by a digest of what its machine code depends on
     (module docstring); written once, atomically. None where there is no cache folder."""
@@ -252,11 +267,10 @@ def _kernel_file(qualname: str, src: str, funcs: list[Callable]) -> Path | None:
         return None
     digest = hashlib.sha256(src.encode())
     sources = {str(p) for p in Path(__file__).parent.glob("*.py")}
-    for f in funcs:
-        try:
-            sources.add(inspect.getsourcefile(getattr(f, "py_func", f)) or "")
-        except TypeError:
-            return None  # a function with no source file: nothing to key a cache on
+    try:
+        sources |= _jit_sources(funcs)
+    except TypeError:
+        return None  # a function with no source file: nothing to key a cache on
     for p in sorted(sources):
         if not p or not os.path.isfile(p):
             return None

@@ -10,7 +10,8 @@
 #
 # The generic check `+sweep=identify data.path=... model=boucwen_damper` takes its box from the
 # record (pipeline/databox.py); this file keeps a box written by hand from the record's magnitudes:
-# velocity within 15.5 cm/s, force within 86 N, stroke (the integrated velocity) 2.2-2.7 cm peak to peak, i.e. X ~ 1.2 cm.
+# velocity within 15.5 cm/s, force within 86 N, stroke (the integrated velocity) 2.2-2.7 cm peak
+# to peak, i.e. X ~ 1.2 cm.
 #   c0 in [0, 25] N s/cm: a purely viscous damper would need 86 / 15.5 = 5.5; a factor 4 above.
 #   k0 in [-70, 70] N/cm: a spring force k0 X up to the peak force.
 #   x0 in [-3, 3] cm: the integrated displacement is detrended, so its origin is within a stroke.
