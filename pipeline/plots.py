@@ -11,6 +11,7 @@ runs they draw.
 
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -389,12 +390,36 @@ def _shown_experiments(labels: list[str], fitted_on: list[str]) -> list[str]:
     return ([e for e in labels if e in on] + [e for e in labels if e not in on])[:MAX_PANELS]
 
 
+class Shown(NamedTuple):
+    """What a fit figure draws of one experiment: its input, measured and predicted output over
+    the samples its score reads, from ``start`` in the record of ``n_record`` samples (the model
+    was simulated from the record's start)."""
+
+    u: np.ndarray
+    y: np.ndarray
+    p: np.ndarray
+    start: int
+    n_record: int
+
+
+def _scored_span(rec, n: int) -> tuple[int, int]:
+    """The samples of a record that its score reads: from its first to its last weighted sample
+    (a score window after a stretch simulated from the record's start, the Keio validation part),
+    or all ``n`` when it has no weights (or its dataset file is gone)."""
+    if rec is None or rec.weight is None:
+        return 0, n
+    on = np.flatnonzero(rec.weight > 0)
+    return int(on[0]), int(on[-1]) + 1
+
+
 def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> dict:
     """Per fit of a study: its lowest-cost run's fitted-on experiments and its prediction of the
     experiments shown (:func:`_shown_experiments`), ``{fit: (fitted_on, {experiment: (u, y,
-    prediction)})}``. Extra input channels (a damper's voltage) are read from the dataset file
-    (:func:`_stored_dataset`); a model that needs a channel neither the store nor the file has gets
-    a NaN prediction (not drawn) rather than one simulated without it."""
+    prediction)})}`` as :class:`Shown`. Extra input channels (a damper's voltage) and sample
+    weights are read from the dataset file (:func:`_stored_dataset`): an experiment that is a score
+    window is simulated from its record's start and shown over its scored samples only. A model
+    that needs a channel neither the store nor the file has gets a NaN prediction (not drawn)
+    rather than one simulated without it."""
     s = summarize(ds) if summary is None else summary
     dt = float(ds.attrs["dt"])
     data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
@@ -406,7 +431,12 @@ def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None =
             best_runs[fit] = i
     labels = [str(e) for e in data.experiment.values]
     shown = _shown_experiments(labels, [str(s.fitted_on.values[i]) for i in best_runs.values()])
-    stored = None
+    stored = _stored_dataset(ds)
+    recs = {}
+    if stored is not None:
+        from pipeline import data as data_mod
+
+        recs = {r.label: r for r in data_mod.records(stored)}
     out = {}
     for fit, i in best_runs.items():
         model = get_model(str(s.model.values[i]))
@@ -417,13 +447,6 @@ def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None =
             if ch not in (*MOTION_KINDS, *model.input_kinds)
             and ch not in dict(getattr(model, "optional", ()))
         ]
-        if (needs or getattr(model, "optional", ())) and stored is None:
-            stored = _stored_dataset(ds) or False
-        recs = {}
-        if stored:
-            from pipeline import data as data_mod
-
-            recs = {r.label: r for r in data_mod.records(stored)}
         preds = {}
         for e in shown:
             n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
@@ -435,7 +458,9 @@ def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None =
             else:
                 extra = {"channels": channels} if channels else {}
                 pred = model.simulate(best, u, dt, **_model_args(ds), **_kinds(ds, model), **extra)
-            preds[e] = (u, data.data_output.sel(experiment=e).values[:n], pred)
+            a, b = _scored_span(rec, n)
+            y = data.data_output.sel(experiment=e).values[:n]
+            preds[e] = Shown(u[a:b], y[a:b], pred[a:b], a, n)
         out[fit] = (str(s.fitted_on.values[i]), preds)
     return out
 
@@ -460,21 +485,21 @@ def fit_overlay(ds: xr.Dataset, preds: dict, title: str, *, load_steps: bool = F
     labels = list(next(iter(preds.values()))[1])
     fig = Figure(figsize=(4.2 * len(labels), 0.8 + 2.2 * len(preds)), layout="constrained")
     axes = fig.subplots(len(preds), len(labels), squeeze=False)
-    longest = max(len(per_exp[e][1]) for _, per_exp in preds.values() for e in per_exp)
+    longest = max(len(per_exp[e].y) for _, per_exp in preds.values() for e in per_exp)
     n_win = longest if load_steps else round(WINDOW_S * fs)
     unit = "load steps" if load_steps else "s"
     spans: dict[str, list[str]] = {}  # the window shown, and the experiments shown over it
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
-            _, y, p = per_exp[e]
+            _, y, p, start, n_record = per_exp[e]
             mid = max(0, len(y) // 2 - n_win // 2)
-            t = np.arange(mid, min(len(y), mid + n_win)) / fs
+            t = (start + np.arange(mid, min(len(y), mid + n_win))) / fs
             axes[r, c].plot(t, y[mid : mid + n_win], **REFERENCE_STYLE, label="measured")
             axes[r, c].plot(t, p[mid : mid + n_win], **FIT_STYLE, label="model")
             axes[r, c].set_title(f"fit {fit} on {e} ({_own(fitted_on, e)})", fontsize=8)
             if r == 0:
-                total = f"{len(y) / fs:.3g} {unit}"
-                part = "the whole" if len(t) == len(y) else f"t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of the"
+                total = f"{n_record / fs:.3g} {unit}"
+                part = "the whole" if len(t) == n_record else f"t = {t[0]:.3g}-{t[-1] + 1 / fs:.3g} s of the"
                 spans.setdefault(f"{part} {total}", []).append(e)
         axes[r, 0].set_ylabel(signal_label(ds, "output"), fontsize=8)
     axes[0, 0].legend(fontsize=7)
@@ -505,7 +530,7 @@ def frf(ds: xr.Dataset, preds: dict, title: str) -> Figure:
     unit = unknown if unknown in (out_u, in_u) else "-" if out_u == in_u else f"{out_u} / {in_u}"
     for r, (fit, (fitted_on, per_exp)) in enumerate(preds.items()):
         for c, e in enumerate(labels):
-            u, y, p = per_exp[e]
+            u, y, p = per_exp[e][:3]
             nper = min(512, len(u))
             f, pxx = signal.welch(u, fs, nperseg=nper)
             for series, style, lab in ((y, REFERENCE_STYLE, "measured"), (p, FIT_STYLE, "model")):
@@ -528,7 +553,7 @@ def fit_residuals(ds: xr.Dataset, preds: dict, fit: str, title: str, *, load_ste
     fitted_on, per_exp = preds[fit]
     records = {
         f"{e} ({_own(fitted_on, e)})": (u, y - p)
-        for e, (u, y, p) in per_exp.items()
+        for e, (u, y, p, *_) in per_exp.items()
         if np.all(np.isfinite(p))
     }
     return residual_figure(
@@ -605,11 +630,13 @@ def _motion_units(ds: xr.Dataset) -> tuple[str, str]:
     return unit, ("m s-1" if unit == "m" else f"{unit}/s")
 
 
-def _loop_window(n: int, fs: float, whole: bool) -> slice:
-    """The samples a loop shows: the whole record for a rate-independent model (its time counts
-    load steps) or a short record, else :data:`LOOP_WINDOW_S` seconds from the middle."""
-    k = n if whole else min(n, round(LOOP_WINDOW_S * fs))
-    start = (n - k) // 2
+def _loop_window(span: tuple[int, int], fs: float, whole: bool) -> slice:
+    """The samples a loop shows of the scored ``span`` of a record (:func:`_scored_span`): all of
+    it for a rate-independent model (its time counts load steps) or a short record, else
+    :data:`LOOP_WINDOW_S` seconds from its middle."""
+    a, b = span
+    k = b - a if whole else min(b - a, round(LOOP_WINDOW_S * fs))
+    start = a + (b - a - k) // 2
     return slice(start, start + k)
 
 
@@ -651,6 +678,13 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
         recs = {r.label: r for r in data_mod.records(stored)}
     data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
     labels = [str(e) for e in data.experiment.values]
+
+    def length(e: str) -> int:
+        return int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
+
+    def span(e: str) -> tuple[int, int]:
+        return _scored_span(recs.get(e), length(e))
+
     sel = np.flatnonzero(s.study.values == study)
     rows = []
     for fit, at in groups(fit_labels(s)[sel], sort=False).items():
@@ -659,8 +693,12 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
             continue
         on = str(s.fitted_on.values[i]).split("+")
         own = [e for e in labels if e in on][:1]
-        # a view of the same record (another weight window) would draw the same loops again
-        held = [e for e in labels if e not in on and not any(_same_record(data, e, o) for o in own)]
+        # a view of the same record over the same scored samples would draw the same loops again
+        held = [
+            e
+            for e in labels
+            if e not in on and not any(_same_record(data, e, o) and span(e) == span(o) for o in own)
+        ]
         rows.append((fit, i, on, own + held[:1]))
     if not rows:
         return None
@@ -677,7 +715,7 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
         model = get_model(str(s.model.values[i]))
         best = s.estimate.isel(run=i).sel(param=list(model.param_names)).values
         for c, e in enumerate(shown):
-            n = int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
+            n = length(e)
             u = data.data_input.sel(experiment=e).values[:n]
             y = data.data_output.sel(experiment=e).values[:n]
             rec = recs.get(e)
@@ -700,7 +738,7 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
             pred = None
             if not missing and not unknown:
                 pred = model.simulate(best, u, dt, **args, **_kinds(ds, model), channels=channels)
-            win = _loop_window(n, 1.0 / dt, whole)
+            win = _loop_window(span(e), 1.0 / dt, whole)
             own = "own" if e in on else "held out"
             for k, (kind, unit) in enumerate((("displacement", x_unit), ("velocity", v_unit))[:panels]):
                 ax = axes[r, panels * c + k]
@@ -724,8 +762,8 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
         for c in range(panels * len(shown), ncol):
             axes[r, c].set_axis_off()
     axes[0, 0].legend(fontsize=7)
-    span = "the whole record" if whole else f"{LOOP_WINDOW_S:g} s from the middle of each record"
-    fig.suptitle(f"{study}: force loops, measured and model ({span})")
+    part = "the whole" if whole else f"{LOOP_WINDOW_S:g} s from the middle of the"
+    fig.suptitle(f"{study}: force loops, measured and model ({part} scored part of each record)")
     return fig
 
 

@@ -253,3 +253,54 @@ def test_a_quasi_static_fit_is_drawn_against_the_load_step_over_the_whole_record
     best = build_tables(store)["identify_fits"].loc["all", list(model.param_names)].to_numpy(float)
     np.testing.assert_allclose(fitted.get_ydata(), model.simulate(best, x["small"], 1.0, **sim), rtol=1e-12)
     assert made["identify_residuals"].axes[-1].get_xlabel() == "lag (load steps)"
+
+
+@pytest.mark.slow
+def test_a_score_window_is_drawn_over_its_scored_samples_simulated_from_the_record_start(tmp_path):
+    """An experiment that is a score window (the Keio ``validation``: the whole record weighted 0
+    on its first part) is drawn over the samples its score reads, never over the part the fit was
+    trained on, with the model simulated from the record's start."""
+    from pipeline.config import compose_app
+    from pipeline.data import make_dataset, save
+    from pipeline.models import get_model
+    from pipeline.sweep import run
+    from pipeline.tables import build_tables
+
+    model = get_model("boucwen_damper")
+    true = np.array([2.0, 1.0, 0.0, 300.0, 1.0, 5.0, 50.0, 2.0])
+    dt, n, cut = 0.005, 1200, 700
+    t = np.arange(n) * dt
+    v = np.gradient(np.sin(2 * np.pi * 1.5 * t) * (1.0 + 0.5 * np.sin(2 * np.pi * 0.2 * t)), dt)
+    y = model.simulate(true, v, dt, input_kind="velocity")
+    w = np.r_[np.zeros(cut), np.ones(n - cut)]
+    ds = make_dataset(
+        {"estimation": v[:cut], "validation": v},
+        {"estimation": y[:cut], "validation": y},
+        1 / dt,
+        "velocity",
+        "force",
+        weights={"validation": w},
+        attrs={"input_units": "cm/s", "output_units": "N"},
+    )
+    path = save(ds, tmp_path / "window.nc")
+    overrides = ["+sweep=identify", "model=boucwen_damper", "sweep.seeds=1", f"data.path={path}", *FAST_DE]
+    run(compose_app(overrides, tmp_path / "out"), progress=False)
+    store = open_results(tmp_path / "out")
+    made = dict(figures(store))
+    best = build_tables(store)["identify_fits"].loc["without_validation", list(model.param_names)]
+    pred = model.simulate(best.to_numpy(float), v, dt, input_kind="velocity")  # from the record's start
+    overlay = {ax.get_title(): ax for ax in made["identify_overlay"].axes}
+    measured, fitted = overlay["fit without_validation on validation (cross)"].get_lines()[:2]
+    steps = np.rint(fitted.get_xdata() / dt).astype(int)
+    assert steps[0] >= cut and steps[-1] < n  # inside the scored part
+    np.testing.assert_allclose(fitted.get_ydata(), pred[steps], rtol=1e-12)
+    np.testing.assert_allclose(measured.get_ydata(), y[steps], rtol=1e-12)
+    assert "validation: t = " in made["identify_overlay"].get_suptitle()
+    title = "fit without_validation: validation (held out)"
+    held = [ax for ax in made["identify_loops"].axes if ax.axison and ax.get_title() == title]
+    assert len(held) == 2  # force-displacement and force-velocity
+    force = held[1].get_lines()[1].get_ydata()
+    i0 = int(np.flatnonzero(np.isclose(pred, force[0], rtol=0, atol=1e-12))[0])
+    assert i0 >= cut
+    np.testing.assert_allclose(force, pred[i0 : i0 + force.size], rtol=1e-12)
+    np.testing.assert_allclose(held[1].get_lines()[1].get_xdata(), v[i0 : i0 + force.size], rtol=1e-12)
