@@ -231,11 +231,11 @@ def kernel_cache_dir() -> Path | None:
     env = os.environ.get(CACHE_ENV)
     if env == "":
         return None
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    folder = Path(env) if env else base / "pipeline" / "kernels"
-    try:
+    try:  # Path.home() fails where there is no HOME and no user entry (some batch systems)
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        folder = Path(env) if env else base / "pipeline" / "kernels"
         folder.mkdir(parents=True, exist_ok=True)
-    except OSError:
+    except (OSError, RuntimeError, KeyError):
         return None
     return folder if os.access(folder, os.W_OK) else None
 
