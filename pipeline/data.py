@@ -577,6 +577,16 @@ def records(ds: xr.Dataset, labels: str | Iterable[str] | None = None) -> list[R
     return out
 
 
+def scored_span(rec: Record | None, n: int) -> tuple[int, int]:
+    """The samples ``[a, b)`` of a record of ``n`` samples that its score reads: from its first to
+    its last weighted sample (a score window after a stretch simulated from the record's start),
+    or all of them when it has no weights (or, ``rec`` None, none are known)."""
+    if rec is None or rec.weight is None:
+        return 0, n
+    on = np.flatnonzero(rec.weight > 0)
+    return int(on[0]), int(on[-1]) + 1
+
+
 def describe(ds: xr.Dataset) -> dict[str, object]:
     """What a model checks a dataset against (:meth:`pipeline.models.base.Model.check_data`):
     ``input_kind``, ``output_kind``, ``channels`` and ``lengths`` (samples per experiment)."""

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, MaxNLocator
 from scipy import signal, stats
 
+from pipeline.data import scored_span
 from pipeline.models import get_model
 from pipeline.schema import KIND_UNITS
 from pipeline.tables import fit_labels, groups, lowest_cost, study_kinds, summarize
@@ -402,17 +403,9 @@ class Shown(NamedTuple):
     n_record: int
 
 
-def _scored_span(rec, n: int) -> tuple[int, int]:
-    """The samples of a record that its score reads: from its first to its last weighted sample
-    (a score window after a stretch simulated from the record's start, the Keio validation part),
-    or all ``n`` when it has no weights (or its dataset file is gone)."""
-    if rec is None or rec.weight is None:
-        return 0, n
-    on = np.flatnonzero(rec.weight > 0)
-    return int(on[0]), int(on[-1]) + 1
-
-
-def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> dict:
+def _fit_predictions(
+    ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None, recs: Mapping | None = None
+) -> dict:
     """Per fit of a study: its lowest-cost run's fitted-on experiments and its prediction of the
     experiments shown (:func:`_shown_experiments`), ``{fit: (fitted_on, {experiment: (u, y,
     prediction)})}`` as :class:`Shown`. Extra input channels (a damper's voltage) and sample
@@ -431,12 +424,7 @@ def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None =
             best_runs[fit] = i
     labels = [str(e) for e in data.experiment.values]
     shown = _shown_experiments(labels, [str(s.fitted_on.values[i]) for i in best_runs.values()])
-    stored = _stored_dataset(ds)
-    recs = {}
-    if stored is not None:
-        from pipeline import data as data_mod
-
-        recs = {r.label: r for r in data_mod.records(stored)}
+    recs = stored_records(ds) if recs is None else recs
     out = {}
     for fit, i in best_runs.items():
         model = get_model(str(s.model.values[i]))
@@ -453,12 +441,12 @@ def _fit_predictions(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None =
             u = data.data_input.sel(experiment=e).values[:n]
             rec = recs.get(e)
             channels = dict(rec.channels) if rec is not None and rec.channels else {}  # as the run had them
-            if any(ch not in channels for ch in needs) or (getattr(model, "optional", ()) and not stored):
+            if any(ch not in channels for ch in needs) or (getattr(model, "optional", ()) and not recs):
                 pred = np.full(n, np.nan)  # its channels are unknown: no prediction passed off as the model's
             else:
                 extra = {"channels": channels} if channels else {}
                 pred = model.simulate(best, u, dt, **_model_args(ds), **_kinds(ds, model), **extra)
-            a, b = _scored_span(rec, n)
+            a, b = scored_span(rec, n)
             y = data.data_output.sel(experiment=e).values[:n]
             preds[e] = Shown(u[a:b], y[a:b], pred[a:b], a, n)
         out[fit] = (str(s.fitted_on.values[i]), preds)
@@ -598,6 +586,16 @@ def valve_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None
     return fig
 
 
+def stored_records(ds: xr.Dataset) -> dict:
+    """``{label: pipeline.data.Record}`` of the dataset file the store's fits ran on (its channels
+    and weights, which the store does not keep; :func:`_stored_dataset`), empty when it is gone.
+    The fit figures take it as ``recs`` so that one figure build reads the file once."""
+    from pipeline import data as data_mod
+
+    stored = _stored_dataset(ds)
+    return {} if stored is None else {r.label: r for r in data_mod.records(stored)}
+
+
 def _stored_dataset(ds: xr.Dataset) -> xr.Dataset | None:
     """The dataset a store's fits were run on, read from the ``data.path`` of its resolved config,
     when that file is still there and holds the stored experiments (the store keeps the input and
@@ -631,7 +629,7 @@ def _motion_units(ds: xr.Dataset) -> tuple[str, str]:
 
 
 def _loop_window(span: tuple[int, int], fs: float, whole: bool) -> slice:
-    """The samples a loop shows of the scored ``span`` of a record (:func:`_scored_span`): all of
+    """The samples a loop shows of the scored ``span`` of a record (:func:`pipeline.data.scored_span`): all of
     it for a rate-independent model (its time counts load steps) or a short record, else
     :data:`LOOP_WINDOW_S` seconds from its middle."""
     a, b = span
@@ -646,7 +644,9 @@ def _same_record(data: xr.Dataset, a: str, b: str) -> bool:
     return all(np.array_equal(*pair[v].values, equal_nan=True) for v in ("data_input", "data_output"))
 
 
-def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None) -> Figure | None:
+def damper_loops(
+    ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = None, recs: Mapping | None = None
+) -> Figure | None:
     """Force against displacement and force against velocity, measured against model, for every fit
     of a motion-driven study (displacement or velocity in, force out): per fit (rows) its first
     fitted-on experiment and its first held-out one (not a view of the same record), each the
@@ -670,12 +670,7 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
     dt = float(ds.attrs["dt"])
     args = _model_args(ds)
     in_kind = signal_kinds(ds)[0]
-    stored = _stored_dataset(ds)
-    recs = {}
-    if stored is not None:
-        from pipeline import data as data_mod
-
-        recs = {r.label: r for r in data_mod.records(stored)}
+    recs = stored_records(ds) if recs is None else recs
     data = ds[[v for v in ("data_input", "data_output", "data_n_samples") if v in ds]].load()
     labels = [str(e) for e in data.experiment.values]
 
@@ -683,7 +678,7 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
         return int(data.data_n_samples.sel(experiment=e)) if "data_n_samples" in data else data.sizes["time"]
 
     def span(e: str) -> tuple[int, int]:
-        return _scored_span(recs.get(e), length(e))
+        return scored_span(recs.get(e), length(e))
 
     sel = np.flatnonzero(s.study.values == study)
     rows = []
@@ -734,7 +729,7 @@ def damper_loops(ds: xr.Dataset, study: str, *, summary: xr.Dataset | None = Non
                 if ch not in (*MOTION_KINDS, *channels) and ch not in dict(getattr(model, "optional", ()))
             ]
             # without the dataset file, whether the fit had its optional channels is unknown
-            unknown = stored is None and bool(getattr(model, "optional", ()))
+            unknown = not recs and bool(getattr(model, "optional", ()))
             pred = None
             if not missing and not unknown:
                 pred = model.simulate(best, u, dt, **args, **_kinds(ds, model), channels=channels)
@@ -782,11 +777,13 @@ def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tu
     """
     s_all = summarize(ds) if summary is None else summary
     boucwen = ds.attrs.get("model") == "boucwen"
+    recs = None  # the dataset file's records, read once, when a fit figure first needs them
     for study, kind in study_kinds(s_all).items():
         sel = np.flatnonzero(s_all.study.values == study)
         sub, s = ds.isel(run=sel), s_all.isel(run=sel)
         if kind in ("fits", "diagnose"):
-            preds = _fit_predictions(sub, study, summary=s)
+            recs = stored_records(ds) if recs is None else recs
+            preds = _fit_predictions(sub, study, summary=s, recs=recs)
             if kind == "diagnose":  # the nominal model and the best augmented one: not every refit
                 preds = _diagnose_pair(s, preds, str(ds.attrs["model"]))
             if not preds:
@@ -802,7 +799,7 @@ def figures(ds: xr.Dataset, *, summary: xr.Dataset | None = None) -> Iterator[tu
                 yield f"{study}_hysteresis", valve_loops(sub, study, summary=s)
             kinds = signal_kinds(sub)
             if kind == "fits" and kinds[0] in MOTION_KINDS and kinds[1] == "force":
-                loops = damper_loops(sub, study, summary=s)
+                loops = damper_loops(sub, study, summary=s, recs=recs)
                 if loops is not None:
                     yield f"{study}_loops", loops
         elif kind == "de_settings":

@@ -304,3 +304,49 @@ def test_a_score_window_is_drawn_over_its_scored_samples_simulated_from_the_reco
     assert i0 >= cut
     np.testing.assert_allclose(force, pred[i0 : i0 + force.size], rtol=1e-12)
     np.testing.assert_allclose(held[1].get_lines()[1].get_xdata(), v[i0 : i0 + force.size], rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_voltage_driven_fit_is_drawn_from_the_dataset_file_and_not_without_it(tmp_path):
+    """The store keeps no voltage channel: the fit figures read it from the dataset file (once per
+    figure build) and draw the model with it; with the file gone they draw no model line rather
+    than one simulated without its voltage."""
+    import shutil
+
+    from pipeline.config import compose_app, model_config
+    from pipeline.data import make_dataset, save
+    from pipeline.models import get_model
+    from pipeline.sweep import run
+    from pipeline.tables import build_tables
+
+    model = get_model("spencer_damper")
+    true = np.array(model_config("spencer_damper").reference)
+    dt, t = 0.002, np.arange(600) * 0.002
+    x = 0.5 * np.sin(2 * np.pi * 2.0 * t)
+    volts = 1.0 + 0.5 * np.sin(2 * np.pi * 0.7 * t)
+    y = model.simulate(true, x, dt, input_kind="displacement", channels={"voltage": volts})
+    ds = make_dataset(
+        {"a": x[:300], "b": x}, {"a": y[:300], "b": y}, 1 / dt, "displacement", "force",
+        channels={"voltage": {"a": volts[:300], "b": volts}},
+        attrs={"input_units": "cm", "output_units": "N"},
+    )  # fmt: skip
+    data_path = save(ds, tmp_path / "volts.nc")
+    overrides = ["+sweep=identify", "model=spencer_damper", "sweep.seeds=1", f"data.path={data_path}"]
+    overrides += FAST_DE
+    run(compose_app(overrides, tmp_path / "out"), progress=False)
+    store = open_results(tmp_path / "out")
+    best = build_tables(store)["identify_fits"].loc["all", list(model.param_names)].to_numpy(float)
+    pred = model.simulate(best, x, dt, input_kind="displacement", channels={"voltage": volts})
+    made = dict(figures(store))
+    ax = next(a for a in made["identify_overlay"].axes if a.get_title() == "fit all on b (own)")
+    fitted = ax.get_lines()[1]
+    steps = np.rint(fitted.get_xdata() / dt).astype(int)
+    np.testing.assert_allclose(fitted.get_ydata(), pred[steps], rtol=1e-12)
+    loops = made["identify_loops"]
+    assert not any("lacks" in txt.get_text() for a in loops.axes for txt in a.texts)
+    shutil.rmtree(data_path) if data_path.is_dir() else data_path.unlink()
+    gone = dict(figures(open_results(tmp_path / "out")))
+    ax = next(a for a in gone["identify_overlay"].axes if a.get_title() == "fit all on b (own)")
+    assert [line.get_label() for line in ax.get_lines()][:1] == ["measured"]
+    assert not np.isfinite(ax.get_lines()[1].get_ydata()).any()  # no model without its voltage
+    assert any("lacks" in txt.get_text() for a in gone["identify_loops"].axes for txt in a.texts)

@@ -25,8 +25,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from pipeline.data import experiment_arrays
 from pipeline.data import records as data_records
+from pipeline.data import scored_span
 from pipeline.models import effects_motion, get_model
 
 #: seconds of the held-out record shown in the overlay
@@ -129,7 +129,8 @@ def figure_overlay(diagnosis: Mapping, dataset: xr.Dataset, path: Path) -> Path:
     heldout = diagnosis["heldout"]
     fs = float(dataset.attrs["fs"])
     dt = 1.0 / fs
-    ((_, u, y),) = experiment_arrays(dataset, heldout)
+    (rec,) = data_records(dataset, heldout)
+    u, y = rec.input, rec.output
     hold = diagnosis.get("settings", {}).get("hold", "zoh")
     record = effects_motion.kind_kwargs(diagnosis["nominal_model"], dataset.attrs.get("input_kind"))
     base = get_model(diagnosis["nominal_model"])
@@ -146,9 +147,8 @@ def figure_overlay(diagnosis: Mapping, dataset: xr.Dataset, path: Path) -> Path:
             p1, u, dt, hold=hold, substeps=int(diagnosis["refit"].get("substeps", 1)), **record
         )
     # the window opens at the first scored sample (a score window after a simulated stretch)
-    (rec,) = data_records(dataset, heldout)
-    a = 0 if rec.weight is None else int(np.flatnonzero(rec.weight > 0)[0])
-    w = slice(a, min(u.size, a + int(WINDOW_S * fs)))
+    a, b = scored_span(rec, u.size)
+    w = slice(a, min(b, a + int(WINDOW_S * fs)))
     t = np.arange(u.size)[w] * dt
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
     axes[0].plot(t, y[w], "k", lw=1.0, label="measured")
