@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from pipeline.models.base import Model, mse, weighted_norm
+from pipeline.models.base import Model, mse, scaled_residuals, weighted_norm
 
 PENALTY_WEIGHT = 20.0
 
@@ -113,11 +113,7 @@ class _Unprepared:
         return mse(self.ref, self._simulate(pop), self.weight)
 
     def residuals(self, pop: np.ndarray) -> np.ndarray:
-        pred = self._simulate(pop)
-        if self.weight is None:
-            return (self.ref - pred) * np.sqrt(100.0 / self.norm)
-        keep = self.weight > 0
-        return (self.ref[keep] - pred[..., keep]) * np.sqrt(100.0 * self.weight[keep] / self.norm)
+        return scaled_residuals(self.ref, self._simulate(pop), self.weight, self.norm)
 
     def score(self, params: np.ndarray) -> tuple[float, float, float]:
         value = float(self.cost(np.asarray(params, dtype=float)[None])[0])

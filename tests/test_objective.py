@@ -192,3 +192,26 @@ def test_summed_cost_takes_channels_kinds_and_periodic_records():
     assert summed_cost(spencer, [x], [ref], dt)(p[None])[0] > 1.0  # the voltage matters
     with pytest.raises(ValueError, match="takes input_kind='displacement' or 'velocity'"):
         summed_cost(spencer, [x], [ref], dt, input_kind="force")
+
+
+def test_an_augmented_model_takes_sample_weights_in_its_cost_and_residuals():
+    """The effect models have no prepared path: their weighted eq. 8 (a held-out score window of
+    the diagnosis) is the weighted MSE of their simulation, and the residuals' sum of squares."""
+    from pipeline.models import get_model
+    from pipeline.objective import summed_cost
+
+    model = get_model("linear+cubic_stiffness")
+    rng = np.random.default_rng(3)
+    u = 9.92 * rng.standard_normal(300)
+    p = np.array([[1.0, 20.0, 6680.0, 1e9], [1.1, 18.0, 7000.0, 5e8]])
+    ref = model.simulate(p[0], u, 0.004) + 1e-5 * rng.standard_normal(300)
+    w = np.r_[np.zeros(120), np.ones(180)]
+    cost = summed_cost(model, [u], [ref], 0.004, weights=[w])
+    pred = model.simulate(p, u, 0.004)
+    scored = ref[120:]
+    by_hand = 100.0 * np.sum((pred[:, 120:] - scored) ** 2, axis=1) / (180 * np.var(scored))
+    np.testing.assert_allclose(cost(p), by_hand, rtol=1e-10)
+    np.testing.assert_allclose(np.sum(cost.residuals(p) ** 2, axis=1), by_hand, rtol=1e-10)
+    assert cost.parts[0].score(p[1])[2] == pytest.approx(np.sqrt(np.mean((pred[1, 120:] - scored) ** 2)))
+    unweighted = summed_cost(model, [u], [ref], 0.004)(p)
+    assert not np.allclose(unweighted, by_hand)  # the weights change the figure: the check can fail

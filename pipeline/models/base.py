@@ -96,6 +96,16 @@ def weighted_norm(ref: np.ndarray, weight: np.ndarray | None) -> float:
     return norm
 
 
+def scaled_residuals(ref: np.ndarray, pred: np.ndarray, weight: np.ndarray | None, norm: float) -> np.ndarray:
+    """``sqrt(100 w_i / norm) (ref_i - pred_i)`` over the scored samples (``w > 0``; every sample
+    with weight 1 when ``weight`` is None), ``(..., n_scored)``: the vector whose sum of squares is
+    eq. 8 (``norm`` from :func:`weighted_norm`), the one a least-squares refinement works on."""
+    if weight is None:
+        return (ref - pred) * np.sqrt(100.0 / norm)
+    keep = weight > 0
+    return (ref[keep] - pred[..., keep]) * np.sqrt(100.0 * weight[keep] / norm)
+
+
 def mse(ref: np.ndarray, pred: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
     """Eq. 8 for predictions ``pred (..., N)`` against ``ref (N,)`` (weighted when ``weight (N,)``
     is given); ``+inf`` for non-finite rows."""
@@ -341,11 +351,7 @@ class Prepared:
         """Scaled residuals over the scored samples, ``(..., n_scored)``, whose sum of squares is
         :meth:`cost`: ``sqrt(100 w_i / norm) (ref_i - y_i)`` (the vector a least-squares
         refinement works on)."""
-        pred = self.simulate_all(params)
-        if self.weight is None:
-            return (self.ref - pred) * np.sqrt(100.0 / self.norm)
-        keep = self.weight > 0
-        return (self.ref[keep] - pred[..., keep]) * np.sqrt(100.0 * self.weight[keep] / self.norm)
+        return scaled_residuals(self.ref, self.simulate_all(params), self.weight, self.norm)
 
     def score(self, params: np.ndarray) -> tuple[float, float, float]:
         """``(mse, fit_percent, rmse)`` of one parameter vector over the scored samples: eq. 8, the
