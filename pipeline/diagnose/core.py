@@ -260,16 +260,15 @@ class _Diagnosis:
         self.fit = fit
         self.cfg = settings
         self.say = progress
-        self.records = experiment_arrays(dataset)
+        recs = data_records(dataset)
+        self.records = [(r.label, r.input, r.output) for r in recs]
         self.labels = [lab for lab, _, _ in self.records]
         self.train = [lab for lab in self.labels if lab != heldout]
         self.train_records = [rec for rec in self.records if rec[0] != heldout]
         self.inputs = {lab: u for lab, u, _ in self.records}
         # the samples each experiment is scored on: all of them, or the held-out's weighted ones
         # (a score window after a stretch simulated from the record's start; checks.py)
-        self.scored = {
-            r.label: slice(None) if r.weight is None else r.weight > 0 for r in data_records(dataset)
-        }
+        self.scored = {r.label: slice(None) if r.weight is None else r.weight > 0 for r in recs}
         # a motion-driven nominal reads the record's input kind (displacement or velocity)
         self.record = effects_motion.kind_kwargs(nominal, dataset.attrs.get("input_kind"))
         self.fs = float(dataset.attrs["fs"])
