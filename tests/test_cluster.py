@@ -124,15 +124,25 @@ def test_ctrl_c_exits_in_one_line_and_the_rerun_resumes(tmp_path):
     out = tmp_path / "out"
     args = [
         *CLI[:4],
-        "sweep.seeds=20",
-        "de.generations=100",
+        # few runs, each long enough (about 0.2 s) that the sweep is still running well after its
+        # first block is stored, also when the kernels load from the disk cache in no time
+        "sweep.seeds=4",
+        "de.generations=2500",
         "data.n_samples=600",
         "de.pop_size=10",
         "cluster=local",
         f"hydra.run.dir={out}",
     ]
     proc = subprocess.Popen(
-        args, cwd=REPO, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        args,
+        cwd=REPO,
+        start_new_session=True,
+        # a shell that starts pytest in the background hands it Ctrl-C ignored, and an ignored signal
+        # stays ignored in a child: give the command the terminal's default back
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     digests = out / "results.zarr" / "digest"
     deadline = time.time() + 180
