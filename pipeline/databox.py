@@ -57,7 +57,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import xarray as xr
-from scipy import signal
 
 from pipeline.data import records as data_records
 
@@ -108,6 +107,8 @@ def _segment(n: int) -> int:
 def _spectra(recs: Sequence[tuple[np.ndarray, np.ndarray]], fs: float):
     """Cross and auto densities of input and output pooled over records (each weighted by its
     length), on one frequency grid (the shortest record's segment)."""
+    from scipy import signal  # here: importing it costs the command line about 1 s before any check
+
     nperseg = min(_segment(u.size) for u, _ in recs)
     suu = syy = suy = 0.0
     for u, y in recs:

@@ -1,6 +1,7 @@
 """The analysis notebook runs top to bottom on a tiny store of every kind and shows that kind's
 tables and figures, each figure once."""
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import nbformat
@@ -25,15 +26,33 @@ EXPECTED = {
 }
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("kind", KINDS)
-def test_notebook_shows_the_tables_and_figures_of_each_kind_of_store(kind, tmp_path_factory, monkeypatch):
-    folder = tiny_store(kind, tmp_path_factory)
-    monkeypatch.setenv("PIPELINE_RESULTS", str(folder))
+def _execute(folder: Path) -> nbformat.NotebookNode:
+    """The notebook run top to bottom on the store in ``folder``, which it finds, as a user points
+    it at a store, through ``PIPELINE_RESULTS`` (set in its kernel by a first cell: the kernels run
+    side by side, so the variable cannot be set in this process)."""
     nb = nbformat.read(NOTEBOOK, as_version=4)
+    setup = f"import os\nos.environ['PIPELINE_RESULTS'] = {str(folder)!r}"
+    nb.cells.insert(0, nbformat.v4.new_code_cell(setup))
     NotebookClient(
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
     ).execute()
+    return nb
+
+
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory) -> dict[str, tuple[Path, nbformat.NotebookNode]]:
+    """The notebook run on a tiny store of every kind, two kernels at a time (a kernel waits on
+    its imports and figures most of the time; the suite runs one test at a time)."""
+    folders = {kind: tiny_store(kind, tmp_path_factory) for kind in KINDS}
+    with ThreadPoolExecutor(2) as pool:
+        notebooks = dict(zip(folders, pool.map(_execute, folders.values()), strict=True))
+    return {kind: (folders[kind], notebooks[kind]) for kind in KINDS}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+def test_notebook_shows_the_tables_and_figures_of_each_kind_of_store(kind, executed):
+    folder, nb = executed[kind]
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
     errors = [o for o in outputs if o.get("output_type") == "error"]
     assert not errors, errors[0].get("evalue")
