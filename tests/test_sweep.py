@@ -162,12 +162,17 @@ def test_interrupted_sweep_resumes_to_the_same_store(tmp_path):
         "+sweep=noise",
         "cluster=sync",
         "sweep.seeds=6",
-        "de.generations=40",
+        # runs of about 40 ms: the 43 left after the fifth is stored outlast the polling below, also
+        # when the kernels load from the disk cache in no time
+        "de.generations=1000",
         "de.pop_size=10",
         "data.n_samples=300",
     ]
     ref_dir, cut_dir = tmp_path / "whole", tmp_path / "cut"
-    subprocess.run([*args, f"hydra.run.dir={ref_dir}"], check=True, cwd=REPO, capture_output=True)
+    # the undisturbed reference runs beside the one that is killed (each is one process)
+    whole = subprocess.Popen(
+        [*args, f"hydra.run.dir={ref_dir}"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
     proc = subprocess.Popen(
         [*args, f"hydra.run.dir={cut_dir}"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -188,6 +193,8 @@ def test_interrupted_sweep_resumes_to_the_same_store(tmp_path):
     status = xr.open_zarr(store, consolidated=False).status.values
     assert 5 <= (status == STATUS_DONE).sum() < status.size, "the kill must land mid-sweep"
     subprocess.run([*args, f"hydra.run.dir={cut_dir}"], check=True, cwd=REPO, capture_output=True)
+    _, err = whole.communicate(timeout=300)
+    assert whole.returncode == 0, err[-2000:]
     xr.testing.assert_identical(comparable(ref_dir / "results.zarr"), comparable(store))
 
 
