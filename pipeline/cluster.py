@@ -16,6 +16,7 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -168,7 +169,24 @@ def probe_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> dict:
     """The identity of the Dask scheduler at ``address``, or :class:`ClusterError` within
     ``timeout`` seconds if nothing there answers as one (nothing listening, or a server that
     accepts the connection but speaks no Dask)."""
+    from distributed.comm.addressing import parse_address, parse_host_port
     from distributed.core import rpc
+
+    scheme, location = parse_address(address)
+    if scheme in ("tcp", "tls"):
+        # nothing listening refuses the connection at once, where Dask's rpc would retry it until
+        # the timeout: say so now
+        try:
+            host_port = parse_host_port(location)
+        except ValueError as err:
+            raise ClusterError(f"cluster.address={address}: {err}; give it as tcp://HOST:PORT") from None
+        try:
+            socket.create_connection(host_port, timeout=timeout).close()
+        except OSError as err:
+            raise ClusterError(
+                f"no Dask scheduler answers at cluster.address={address} ({type(err).__name__}: "
+                f"{err.strerror or err}); start one with `dask scheduler` or fix the address"
+            ) from None
 
     async def ask() -> dict:
         r = rpc(address, timeout=timeout)

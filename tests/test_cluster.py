@@ -55,6 +55,22 @@ def test_no_scheduler_at_the_address_fails_in_one_line_and_creates_nothing(tmp_p
     assert left_behind(out) == []
 
 
+@pytest.mark.parametrize(
+    "address, message",
+    [
+        ("foo", r"cluster\.address=foo: missing port number .* give it as tcp://HOST:PORT"),
+        ("tcp://127.0.0.1", r"cluster\.address=tcp://127\.0\.0\.1: missing port number"),
+        ("tcp://127.0.0.1:{port}", r"at cluster\.address=tcp://127\.0\.0\.1:\d+ \(ConnectionRefusedError"),
+    ],
+)
+def test_a_malformed_or_refusing_address_is_named_at_once(address, message):
+    from pipeline.cluster import probe_scheduler
+
+    with pytest.raises(ClusterError, match=message):
+        # the rpc would retry a refused connection for the whole timeout and then name no cause
+        probe_scheduler(address.format(port=free_port()), timeout=20)
+
+
 def test_an_address_that_accepts_but_is_no_scheduler_fails_and_creates_nothing(tmp_path):
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
