@@ -24,7 +24,7 @@ from pipeline.data import resolve_hold
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose.checks import check_diagnosable
 from pipeline.diagnose.core import Undecidable
-from pipeline.diagnose.fitting import FitJob, FitResult, fit_records, result_from_run, run_spec
+from pipeline.diagnose.fitting import RUN_VARIABLES, FitJob, FitResult, fit_records, result_from_run, run_spec
 from pipeline.models import effects, effects_motion
 from pipeline.runner import RunSpec
 from pipeline.schema import DATA_VARIABLES, FINISHED, VARIABLES, spec_coords, string_array
@@ -148,9 +148,10 @@ class StoreFitter:
         if todo or not (self.path / ".zmetadata").exists():
             store.finish()  # consolidated after every batch: the store reads cleanly at any pause
         stored = xr.open_zarr(self.path, consolidated=True)
-        return [
-            result_from_run(stored.isel(run=index[s.key]).load(), j) for s, j in zip(specs, jobs, strict=True)
-        ]
+        # one read of the batch's rows, of only what a result holds (not the generations' populations)
+        wanted = [v for v in RUN_VARIABLES if v in stored]
+        rows = stored[wanted].isel(run=[index[s.key] for s in specs]).load()
+        return [result_from_run(rows.isel(run=k), j) for k, j in enumerate(jobs)]
 
 
 def _check_nominal(app: AppConfig, what: str) -> None:

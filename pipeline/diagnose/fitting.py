@@ -201,6 +201,20 @@ def run_spec(
     )
 
 
+#: the variables of a stored run that :func:`result_from_run` reads (``polish_*`` where stored)
+RUN_VARIABLES = (
+    "best_cost",
+    "best_params",
+    "polish_cost",
+    "polish_params",
+    "final_population",
+    "final_costs",
+    "n_evals",
+    "wall_time",
+    "mse",
+)
+
+
 def result_from_run(run: xr.Dataset, job: FitJob) -> FitResult:
     """A :class:`FitResult` from one run in the results layout (``run`` selected away), whose
     ``param``, ``member`` and ``generation`` axes may be padded beyond the job's."""
