@@ -81,7 +81,6 @@ import numpy as np
 import xarray as xr
 from scipy import stats
 
-from pipeline.data import experiment_arrays
 from pipeline.data import records as data_records
 from pipeline.databox import diagnosis_box
 from pipeline.diagnose import gap as gapmod
@@ -1095,8 +1094,8 @@ def diagnose(
         verdict = "unknown" if j1["significant"] else "none"
     reference = first["reference"]
 
-    # ---- 4. the held-out experiment, read once ----------------------------------------------
-    ((_, _u, y_h),) = experiment_arrays(dataset, heldout)
+    # ---- 4. the held-out experiment ---------------------------------------------------------
+    ((_u, y_h),) = [(u, y) for lab, u, y in d.records if lab == heldout]
     s_h = d.scored[heldout]  # simulated from the record's start, judged on its scored samples
     final = cur if accepted else reference
     pred_before = d.predict(reference.best, heldout, reference.substeps)[s_h]
