@@ -8,7 +8,7 @@ import pytest
 from pipeline.config import ConfigError
 from pipeline.data import load, make_dataset, save
 from pipeline.models import get_model
-from pipeline.results import open_results
+from pipeline.results import final_estimate, open_results
 from pipeline.signals import gaussian_force
 from pipeline.sweep import run
 
@@ -40,9 +40,11 @@ def test_identify_stores_the_cross_mse_matrix_and_leave_one_out(three_levels, tm
     assert fits == ["all", "without_high", "without_low", "without_mid"]
     np.testing.assert_array_equal(ds.fitted_on.sel(run="identify/without_mid/seed=0000").values, "low+high")
     model = get_model("linear")
+    final = final_estimate(ds)
+    assert final.polished.values.any()  # identify refines DE's best (de.polish=true)
     for key in ds.run.values:
         r = ds.sel(run=key)
-        best = r.best_params.isel(generation=-1).values
+        best = final.final_params.sel(run=key).values
         trained = str(r.fitted_on.values).split("+")
         summed = 0.0
         for e in ds.experiment.values:
@@ -51,7 +53,7 @@ def test_identify_stores_the_cross_mse_matrix_and_leave_one_out(three_levels, tm
             np.testing.assert_allclose(float(r.mse.sel(experiment=e)), mse, rtol=1e-10)
             summed += mse if e in trained else 0.0
         # the fitted cost is the MSE summed over the fitted experiments (inside the box: no penalty)
-        np.testing.assert_allclose(float(r.best_cost.isel(generation=-1)), summed, rtol=1e-10)
+        np.testing.assert_allclose(float(final.final_cost.sel(run=key)), summed, rtol=1e-10)
 
 
 def test_two_step_starts_from_the_stored_final_population(tmp_path):
@@ -118,7 +120,7 @@ def test_a_dataset_declares_its_input_hold_and_the_command_line_wins(three_level
         ds = open_results(run(app, progress=False)).load()
         assert ds.attrs["input_hold"] == hold
         r = ds.sel(run="identify/all/seed=0000")
-        best = r.best_params.isel(generation=-1).values
+        best = final_estimate(ds).final_params.sel(run="identify/all/seed=0000").values
         u, y = ds.data_input.sel(experiment="mid").values, ds.data_output.sel(experiment="mid").values
         mse = float(model.cost(best, u, y, 0.004, hold=hold))
         np.testing.assert_allclose(float(r.mse.sel(experiment="mid")), mse, rtol=1e-10)
