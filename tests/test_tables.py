@@ -145,14 +145,17 @@ def test_fits_table_mse_fit_and_rmse_recomputed_from_the_stored_data(tmp_path_fa
     dt = float(ds.attrs["dt"])
     fits = np.array([k.split("/")[1] for k in ds.run_key.values])
     assert list(table.index) == ["all", "without_low", "without_mid", "without_high"]
+    # identify polishes DE's best: a run's estimate is the refined vector where it lowered the cost
+    de_cost = ds.best_cost.values[:, -1]
+    polished = ds.polish_cost.values < de_cost
+    assert polished.any()
+    final_cost = np.where(polished, ds.polish_cost.values, de_cost)
+    final_params = np.where(polished[:, None], ds.polish_params.values, ds.best_params.values[:, -1])
     for fit, row in table.iterrows():
-        i = best_of(ds, np.flatnonzero(fits == fit))
-        est = ds.best_params.values[i, -1]
-        assert (
-            row.fitted_on == ds.fitted_on.values[i]
-            and row.seeds == 2
-            and row.best_cost == ds.best_cost.values[i, -1]
-        )
+        at = np.flatnonzero(fits == fit)
+        i = int(at[np.argmin(final_cost[at])])
+        est = final_params[i]
+        assert row.fitted_on == ds.fitted_on.values[i] and row.seeds == 2 and row.best_cost == final_cost[i]
         np.testing.assert_array_equal(row[["m", "c", "k"]].to_numpy(float), est)
         for e in ds.experiment.values:
             u, y = ds.data_input.sel(experiment=e).values, ds.data_output.sel(experiment=e).values
