@@ -624,10 +624,10 @@ def section_de(ctx: Context) -> None:
     line("  the DE loop alone / kernel", f"{ratio(loop, kernel):.3f} x")
     line("speed-up ours over scipy (whole run)", f"{ratio(b, a):.2f} x")
     # the local refinement (de.polish=true) of this run's best, on the same objective
-    from pipeline.polish import polish, residual_function
+    from pipeline.polish import polish
 
     best = de_run(lambda p: boucwen.cost(p, u, ref, DT))
-    residuals = residual_function(boucwen.MODEL, [u], [ref], DT)
+    residuals = summed_cost(boucwen.MODEL, [u], [ref], DT).residuals
     refined = polish(residuals, best.best, LOWER, UPPER, cost=lambda p: boucwen.cost(p, u, ref, DT))
     line(
         "then refined by least squares (de.polish=true)",

@@ -20,8 +20,9 @@ population kernels run many members for little more than the price of one, and :
 reused from the residual call at the same point. With log-scaled parameters the refinement works,
 like DE, in the search coordinates of :mod:`pipeline.search` (:math:`\\ln|p|`), the Jacobian too.
 
-:func:`residual_function` builds :math:`r` for any model and set of experiments; the diagnosis
-reuses it (and :func:`polish`) for its converged fits.
+:math:`r` is the ``residuals`` of :func:`pipeline.objective.summed_cost`, the cost DE minimised
+(weights, holds, extra channels and periodic records included): the runner refines every run with
+it, the diagnosis's fits too (:mod:`pipeline.diagnose.fitting`).
 """
 
 import time
@@ -30,8 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.models.base import Model
-from pipeline.objective import summed_cost
 from pipeline.search import SearchBox
 
 #: forward-difference step relative to max(1, |P_j|): sqrt of the double precision epsilon
@@ -40,40 +39,6 @@ FD_STEP = float(np.sqrt(np.finfo(float).eps))
 #: of ``scipy.optimize.least_squares``: 0 evaluation budget spent, 1 gtol, 2 ftol, 3 xtol, 4 ftol and
 #: xtol met; NaN in the store where the run was not refined
 STATUS_NOT_FINITE = -2
-
-
-def residual_function(
-    model: Model,
-    inputs: Sequence[np.ndarray],
-    references: Sequence[np.ndarray],
-    dt: float,
-    *,
-    substeps: int = 1,
-    hold: str = "zoh",
-    full_params: np.ndarray | None = None,
-    free: np.ndarray | None = None,
-) -> Callable[[np.ndarray], np.ndarray]:
-    """The residual vector whose squared norm is the summed eq. 8 cost, for a whole population.
-
-    The residuals of :func:`pipeline.objective.summed_cost` with the same arguments (one
-    implementation: weights, holds and periodic records are handled there).
-
-    Returns
-    -------
-    ``residuals(pop (S, D_free)) -> (S, sum_e N_e)``: the scaled residuals of every member, the
-    experiments end to end; a member whose simulation diverges gets a row of ``+inf``.
-    ``np.sum(residuals(pop) ** 2, axis=-1)`` equals ``summed_cost(...)(pop)`` to rounding.
-    """
-    return summed_cost(
-        model,
-        inputs,
-        references,
-        dt,
-        substeps=substeps,
-        hold=hold,
-        full_params=full_params,
-        free=free,
-    ).residuals
 
 
 @dataclass(frozen=True)
@@ -112,7 +77,7 @@ def polish(
 
     Parameters
     ----------
-    residuals : ``residuals(pop (S, D)) -> (S, M)``, e.g. from :func:`residual_function`.
+    residuals : ``residuals(pop (S, D)) -> (S, M)``, e.g. ``summed_cost(...).residuals``.
     x0 : (D,) the start (DE's best); clipped into the box.
     lower, upper : (D,) the box, as bounds.
     scale : per parameter ``"linear"`` or ``"log"``: the refinement works in DE's search coordinates

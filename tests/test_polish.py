@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from pipeline.config import ConfigError, compose_app
 from pipeline.models import boucwen, get_model
 from pipeline.objective import penalty, summed_cost
-from pipeline.polish import STATUS_NOT_FINITE, polish, polish_accepted, residual_function
+from pipeline.polish import STATUS_NOT_FINITE, polish, polish_accepted
 from pipeline.report import write_tables
 from pipeline.results import final_estimate, open_results
 from pipeline.runner import run_one
@@ -35,7 +35,7 @@ def test_squared_residuals_are_the_summed_eq8_cost(two_records, box):
     free = np.array([True, True, False, True, True])
     rng = np.random.default_rng(0)
     pop = (box[0] + rng.random((9, 5)) * (box[1] - box[0]))[:, free]
-    res = residual_function(boucwen.MODEL, inputs, refs, DT, full_params=TRUE, free=free)(pop)
+    res = summed_cost(boucwen.MODEL, inputs, refs, DT, full_params=TRUE, free=free).residuals(pop)
     cost = summed_cost(boucwen.MODEL, inputs, refs, DT, full_params=TRUE, free=free)(pop)
     assert res.shape == (9, 2 * 300)
     finite = np.isfinite(cost)
@@ -54,7 +54,7 @@ def test_squared_residuals_are_the_summed_eq8_cost(two_records, box):
 def test_a_diverged_member_has_infinite_residuals(force):
     ref = boucwen.simulate(TRUE, force, DT)
     blow_up = np.array([[0.1, 2.0, 0.15, -15.0, 66800.0]])  # m small, alpha + beta < 0
-    res = residual_function(boucwen.MODEL, [force], [ref], DT)(np.vstack([TRUE, blow_up]))
+    res = summed_cost(boucwen.MODEL, [force], [ref], DT).residuals(np.vstack([TRUE, blow_up]))
     assert np.all(np.isfinite(res[0])) and np.all(res[1] == np.inf)
 
 
@@ -70,7 +70,7 @@ def counting(residuals):
 
 def test_polish_recovers_the_truth_from_a_nearby_start(force, box):
     ref = boucwen.simulate(TRUE, force, DT)
-    residuals, calls = counting(residual_function(boucwen.MODEL, [force], [ref], DT))
+    residuals, calls = counting(summed_cost(boucwen.MODEL, [force], [ref], DT).residuals)
     start = TRUE * np.array([1.05, 0.9, 1.1, 0.8, 1.07])
     cost = lambda pop: boucwen.cost(pop, force, ref, DT)  # noqa: E731
     out = polish(residuals, start, *box, cost=cost)
@@ -87,7 +87,7 @@ def test_polish_recovers_the_truth_from_a_nearby_start(force, box):
 
 def test_polish_stays_in_the_box_and_starts_inside_it(force, box):
     ref = boucwen.simulate(TRUE, force, DT)
-    residuals = residual_function(boucwen.MODEL, [force], [ref], DT)
+    residuals = summed_cost(boucwen.MODEL, [force], [ref], DT).residuals
     lower, upper = box[0].copy(), box[1].copy()
     upper[1] = 15.0  # the true c = 20 lies above the box
     start = TRUE.copy()
@@ -102,7 +102,7 @@ def test_polish_stays_in_the_box_and_starts_inside_it(force, box):
 
 def test_polish_from_a_diverged_start_does_nothing(force, box):
     ref = boucwen.simulate(TRUE, force, DT)
-    residuals = residual_function(boucwen.MODEL, [force], [ref], DT)
+    residuals = summed_cost(boucwen.MODEL, [force], [ref], DT).residuals
     start = np.array([0.1, 2.0, 0.15, -15.0, 66800.0])
     out = polish(residuals, start, *box)
     assert out.status == STATUS_NOT_FINITE and out.cost == np.inf and out.n_evals == 1
