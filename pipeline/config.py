@@ -282,8 +282,8 @@ def describe(err: BaseException, overrides: list[str] | tuple[str, ...] = ()) ->
                 return f"{key}={value!r} is not a boolean (true or false)"
             if "is not a ListConfig, list or tuple" in msg:
                 return f"{key}={value!r} is not a list ([A, B, ...])"
-            if "Non optional field cannot be assigned None" in msg:
-                return f"{key} cannot be null"
+            if "Non optional field cannot be assigned None" in msg or "is not Optional" in msg:
+                return f"{key}=null: this setting cannot be null"
             return f"{key}={value!r}: {msg}"
         return f"{key}: {msg}"
     lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]

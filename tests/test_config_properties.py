@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -119,7 +120,10 @@ def test_booleans_are_strict(key, text):
         app = compose_app([*_base(key), _override(key, text)], Path("."))
     except ConfigError as err:
         assert text not in ("true", "false")
-        assert str(err).startswith(f"{key}=") and str(err).endswith("is not a boolean (true or false)")
+        if text == "null":  # Hydra's None: refused as null, whatever the type
+            assert str(err) == f"{key}=null: this setting cannot be null"
+        else:
+            assert str(err).startswith(f"{key}=") and str(err).endswith("is not a boolean (true or false)")
     else:
         assert text in ("true", "false")
         if key == "de.penalty":
@@ -154,3 +158,14 @@ def test_a_study_keeps_its_de_settings_the_command_line_does_not_name(tmp_path):
     preset = compose_app([*rc, "de=paper"], Path(".")).sweep.studies[0]
     paper = compose_app(["+sweep=noise", "de=paper"], Path(".")).de
     assert (preset.de.pop_size, preset.de.generations) == (paper.pop_size, paper.generations) != (60, 600)
+
+
+#: one key of each type that must hold a value
+NULL_KEYS = ["de.penalty", "de.generations", "de.F", "de.strategy", "model.params.m.free"]
+
+
+@pytest.mark.parametrize("key", NULL_KEYS)
+def test_null_for_a_setting_that_needs_a_value_is_refused_naming_it(key):
+    with pytest.raises(ConfigError) as err:
+        compose_app(["+sweep=noise", f"{key}=null"], Path("."))
+    assert str(err.value) == f"{key}=null: this setting cannot be null"
