@@ -19,6 +19,8 @@
 #     displacement z_u from 0.01 cm to 3 cm.
 #   n in [0.5, 4]; gamma in [1e-2, 1e4] (log), beta in [-1e4, 1e4]: z_u = (1 / (beta + gamma))^(1/n)
 #     from 0.1 cm up for every n <= 4 ((1 / 0.1)^4 = 1e4), with |beta| <= gamma for a bounded loop.
+# Refinement: de.polish=true, as +sweep=identify: after 400 generations the four seeds ended at
+# training costs 2.215-2.515 %; polished, they meet at the lowest.
 # Hold: the one the dataset declares (band-limited: the velocity is a smooth signal estimated from a
 # 1 kHz displacement, 99.9 % of its power below 43 Hz), RK4 at the sample rate.
 defaults:
@@ -45,7 +47,7 @@ sweep:
     keio:
       kind: fits
       seeds: 4
-      de: {generations: 400}
+      de: {generations: 400, polish: true}
       fits:
         - {name: estimation, experiments: [estimation]}
       leave_one_out: false
