@@ -61,10 +61,11 @@ PAPER_RANGES = {
 }
 
 
-#: an estimate closer to a search bound than this share of the box width is flagged as on the edge
+#: an estimate closer to a search bound than this share of the box width (in the coordinates DE
+#: searched: ln|p| for a log-scaled parameter) is flagged as on the edge
 EDGE_TOL = 1e-3
 #: per-run variables small enough to hold in memory for every table and figure
-SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "mse", "fit_percent", "rmse")
+SUMMARY_VARIABLES = ("mse_clean", "true_params", "lower", "upper", "log_search", "mse", "fit_percent", "rmse")
 
 
 def summarize(ds: xr.Dataset) -> xr.Dataset:
@@ -139,10 +140,16 @@ def lowest_cost(summary: xr.Dataset, at: np.ndarray) -> int | None:
 def on_edge(summary: xr.Dataset, run: int, names: Sequence[str]) -> str:
     """The parameters of ``run`` whose estimate lies on its search box (within :data:`EDGE_TOL` of
     the box width) or beyond it (DE's penalty lets a member leave the box), as ``"beta (upper)"`` or
-    ``"beta (below lower)"``: the box, not the data, decided those values."""
-    est = summary.estimate.isel(run=run).sel(param=list(names)).values
-    lo = summary.lower.isel(run=run).sel(param=list(names)).values
-    hi = summary.upper.isel(run=run).sel(param=list(names)).values
+    ``"beta (below lower)"``: the box, not the data, decided those values.
+
+    A log-scaled parameter (``log_search``) is measured in ln|p|, where DE searched it: on a box
+    [1, 1e7] an estimate of 1e3 is three decades inside, not within 0.1 % of the width of the lower
+    bound."""
+    row = summary.isel(run=run).sel(param=list(names))
+    est, lo, hi = (np.asarray(row[v].values, dtype=float) for v in ("estimate", "lower", "upper"))
+    logs = np.asarray(row["log_search"].values == 1) if "log_search" in row else np.zeros(est.shape, bool)
+    with np.errstate(divide="ignore", invalid="ignore"):  # ln of a linear parameter's 0 is not used
+        est, lo, hi = (np.where(logs, np.log(np.abs(x)), x) for x in (est, lo, hi))
     tol = EDGE_TOL * (hi - lo)
     flags = []
     for p, e, low, high, t in zip(names, est, lo, hi, tol, strict=True):

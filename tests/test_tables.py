@@ -357,6 +357,26 @@ def test_on_edge_flags_searched_parameters_only():
     assert on_edge(s, 0, names) == "k (lower), beta (above upper)"
 
 
+def test_on_edge_measures_a_log_scaled_parameter_in_decades():
+    """On a log box [1, 1e7] an estimate of 1e3 is three decades inside (linearly it would be within
+    0.1 % of the width of the lower bound); 1.01 is on the lower edge, 9.999e6 on the upper one."""
+    from pipeline.tables import on_edge
+
+    names = ["beta", "gamma", "k"]
+    s = xr.Dataset(
+        {
+            "estimate": (("run", "param"), [[1.0e3, 1.01, 1.0e3]]),
+            "lower": (("run", "param"), [[1.0, 1.0, 1.0]]),
+            "upper": (("run", "param"), [[1.0e7, 1.0e7, 1.0e7]]),
+            "log_search": (("run", "param"), [[1.0, 1.0, 0.0]]),
+        },
+        coords={"param": names},
+    )
+    assert on_edge(s, 0, names) == "gamma (lower), k (lower)"
+    s["estimate"][0, 0] = 9.999e6
+    assert on_edge(s, 0, names) == "beta (upper), gamma (lower), k (lower)"
+
+
 def test_the_fits_note_says_which_scores_are_steady_state_and_the_warm_up(tmp_path_factory):
     from pipeline.tables import fits_table
 
