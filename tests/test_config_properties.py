@@ -148,16 +148,16 @@ def test_integers_are_accepted_exactly_when_in_range(key, value):
 
 
 def test_a_study_keeps_its_de_settings_the_command_line_does_not_name(tmp_path):
-    # rc_column's study sets pop_size 60 and generations 600; `de.polish=true` must change polish alone
+    # rc_column's study sets pop_size 60 and generations 1500; `de.polish=true` must change polish alone
     # (it used to drop the study's whole DE patch, so a polished fit ran the default 30 x 200)
     rc = ["+sweep=rc_column", f"data.path={tmp_path}"]
     study = compose_app([*rc, "de.polish=true", "de.F=0.6"], Path(".")).sweep.studies[0]
-    assert (study.de.pop_size, study.de.generations, study.de.polish, study.de.F) == (60, 600, True, 0.6)
+    assert (study.de.pop_size, study.de.generations, study.de.polish, study.de.F) == (60, 1500, True, 0.6)
     alone = compose_app(rc, Path(".")).sweep.studies[0]
-    assert (alone.de.pop_size, alone.de.generations, alone.de.polish) == (60, 600, False)
+    assert (alone.de.pop_size, alone.de.generations, alone.de.polish) == (60, 1500, False)
     preset = compose_app([*rc, "de=paper"], Path(".")).sweep.studies[0]
     paper = compose_app(["+sweep=noise", "de=paper"], Path(".")).de
-    assert (preset.de.pop_size, preset.de.generations) == (paper.pop_size, paper.generations) != (60, 600)
+    assert (preset.de.pop_size, preset.de.generations) == (paper.pop_size, paper.generations) != (60, 1500)
 
 
 #: one key of each type that must hold a value

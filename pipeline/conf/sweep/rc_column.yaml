@@ -20,7 +20,14 @@
 # displacement z_u = (A / (nu (beta + gamma)))^(1/n) from about 0.3 mm to the stroke for n = 2),
 # degradation rates d* up to 1e4 per m^2 of dissipated energy (eps = int z dx stays below about
 # 5e-3 m^2: a 0.47 m displacement path times |z| < 0.01 m, so d* eps spans 0-50), pinching zeta_s in [0, 0.99], q in [0, 0.5], psi in [1e-4,
-# 0.1] m (log), lam in [0.01, 1]. 13 free parameters: 60 members, 600 generations.
+# 0.1] m (log), lam in [0.01, 1]. 13 free parameters: 60 members.
+# Budget: the whole-record cost has two basins, 1.05 % (n near 2, z_u a few mm) and 1.37 % (n near
+# 0.8, z_u beyond the stroke), and DE settles in one per seed. On tuning seeds 100-107, 600
+# generations reached the lower one from 1 start in 8, 1500 generations from 3 in 8 (population 120
+# or jDE at 600: 1 in 8). 8 seeds of 1500 generations, so that the whole-record figure does not hang
+# on one lucky start: the sweep's own 8 reached 1.048 and 1.137 %, so 5 of 16 starts got under
+# 1.2 %, and all 8 miss with a chance of about (11/16)^8 = 5 % (with 4 seeds of 600, (3/4)^4 = 32 %).
+# About 4 minutes on 2 cores.
 defaults:
   - override /model: bwbn
 
@@ -35,8 +42,8 @@ sweep:
   studies:
     rc_column:
       kind: fits
-      seeds: 4
-      de: {pop_size: 60, generations: 600}
+      seeds: 8
+      de: {pop_size: 60, generations: 1500}
       fits:
         - {name: record, experiments: [record]}
         - {name: first_60, experiments: [first_60]}
