@@ -20,7 +20,7 @@
 #   n in [0.5, 4]; gamma in [1e-2, 1e4] (log), beta in [-1e4, 1e4]: z_u = (1 / (beta + gamma))^(1/n)
 #     from 0.1 cm up for every n <= 4 ((1 / 0.1)^4 = 1e4), with |beta| <= gamma for a bounded loop.
 # Refinement: de.polish=true, as +sweep=identify: after 400 generations the four seeds ended at
-# training costs 2.215-2.515 %; polished, they meet at the lowest.
+# training costs 2.215-2.515 %; polished, three of four meet at the lowest (2.2153 %).
 # Hold: the one the dataset declares (band-limited: the velocity is a smooth signal estimated from a
 # 1 kHz displacement, 99.9 % of its power below 43 Hz), RK4 at the sample rate.
 defaults:
