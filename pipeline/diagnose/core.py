@@ -1095,16 +1095,16 @@ def diagnose(
     reference = first["reference"]
 
     # ---- 4. the held-out experiment ---------------------------------------------------------
-    ((_u, y_h),) = [(u, y) for lab, u, y in d.records if lab == heldout]
     s_h = d.scored[heldout]  # simulated from the record's start, judged on its scored samples
+    u_h = d.inputs[heldout][s_h]
+    y_h = next(y for lab, _, y in d.records if lab == heldout)[s_h]
     final = cur if accepted else reference
     pred_before = d.predict(reference.best, heldout, reference.substeps)[s_h]
     pred_after = d.predict(final.best, heldout, final.substeps)[s_h]
-    _u, y_h = _u[s_h], y_h[s_h]
     before = reference.best.mse[heldout]
     after = final.best.mse[heldout] if accepted else before
     floors_h = [
-        gapmod.noise_floor(y_h, y_h - pred, d.fs, input=_u)
+        gapmod.noise_floor(y_h, y_h - pred, d.fs, input=u_h)
         for pred in (pred_before, pred_after)
         if np.all(np.isfinite(pred))
     ]
